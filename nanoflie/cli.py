@@ -1,0 +1,180 @@
+"""The ``nanoflie`` command line (the contract is in DESIGN.md).
+
+Exit codes: 0 the run completed, 2 invalid input (the message names the problem), 1 an
+internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import traceback
+from pathlib import Path
+
+from nanoflie.errors import NanoflieError, ScenarioError
+
+log = logging.getLogger("nanoflie")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own errors exit 2 with our prefix
+        self.print_usage(sys.stderr)
+        self.exit(2, f"nanoflie: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="nanoflie", description="Simulation-first testbed for visual-inertial flight of a Crazyflie.")
+    p.add_argument("-v", "--verbose", action="store_true", help="log the loaded options")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    f = sub.add_parser("fly", help="fly one scenario and write metrics, trajectories and figures")
+    f.add_argument("scenario", help="a scenario name (see `nanoflie list`) or a YAML path")
+    f.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    f.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>-<seed>/)")
+    f.add_argument("--duration", type=float, default=None, help="stop after S seconds of sim time")
+    f.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario value, e.g. --set pose_source.mocap.lag_s=0.05")
+    f.add_argument("--vehicle", default=None, metavar="URI",
+                   help="fly a real or served Crazyflie (radio://, udp://) instead of the in-process sim")
+    f.add_argument("--rerun", type=Path, default=None, metavar="FILE", help="save a rerun recording")
+    f.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    f.add_argument("--quiet", action="store_true", help="no progress bar or table")
+
+    b = sub.add_parser("bench", help="benchmarks, written as JSON")
+    b.add_argument("which", nargs="?", default="all",
+                   choices=["physics", "camera", "kinect", "vislam", "env", "all"])
+    b.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the figures here")
+    b.add_argument("--seconds", type=float, default=20.0, help="sim seconds for the physics benchmark")
+
+    sub.add_parser("list", help="list the bundled scenarios")
+
+    for name, text in (
+        ("sweep", "run a grid of scenario overrides x seeds"),
+        ("regress", "compare short seeded runs with scenarios/baselines.json"),
+        ("serve", "serve a simulated Crazyflie over CRTP/UDP for cflib"),
+        ("record", "record a EuRoC-layout dataset"),
+        ("slam", "run the VI-SLAM offline on a EuRoC-layout folder"),
+        ("report", "write an HTML report from run folders"),
+        ("snapshot", "write PNGs of the simulated sensors"),
+    ):
+        s = sub.add_parser(name, help=f"{text} (not available yet)")
+        s.add_argument("args", nargs="*")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    try:
+        if args.command == "fly":
+            return cmd_fly(args)
+        if args.command == "bench":
+            return cmd_bench(args)
+        if args.command == "list":
+            from nanoflie.scenario import list_scenarios
+
+            for name in list_scenarios():
+                print(name)
+            return 0
+        print(f"nanoflie {args.command}: not available in this version yet", file=sys.stderr)
+        return 1
+    except ScenarioError as exc:
+        print(f"nanoflie: invalid input: {exc}", file=sys.stderr)
+        return 2
+    except NanoflieError as exc:
+        print(f"nanoflie: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("nanoflie: interrupted", file=sys.stderr)
+        return 130
+    except Exception:  # an internal error: say so, with the traceback, exit 1
+        traceback.print_exc()
+        return 1
+
+
+def cmd_fly(args) -> int:
+    from nanoflie.flight import fly
+    from nanoflie.outputs import write_outputs
+    from nanoflie.scenario import load_scenario
+
+    sc = load_scenario(args.scenario, args.set)
+    if args.vehicle is not None:
+        raise ScenarioError(
+            "flying through --vehicle needs the hardware adapter, which this version does not have yet",
+            key="--vehicle",
+        )
+    if args.rerun is not None:
+        raise ScenarioError("rerun recording is not available in this version yet", key="--rerun")
+    if args.duration is not None and args.duration <= 0:
+        raise ScenarioError(f"--duration must be positive, got {args.duration}", key="--duration")
+    seed = sc.seed if args.seed is None else args.seed
+    if args.verbose:
+        from nanoflie.config import to_dict
+
+        log.info("scenario options: %s", json.dumps(to_dict(sc)))
+    out = args.out or Path("runs") / f"{sc.name}-{seed}"
+    total = sc.duration_s if args.duration is None else min(args.duration, sc.duration_s)
+    if args.quiet or total < 3.0:
+        result = fly(sc, seed=seed, duration_s=args.duration)
+    else:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                      TextColumn("{task.completed:.0f}/{task.total:.0f} s sim"), TimeRemainingColumn(),
+                      transient=True) as bar:
+            task = bar.add_task(f"flying {sc.name} (seed {seed})", total=total)
+            result = fly(sc, seed=seed, duration_s=args.duration,
+                         progress=lambda t, T: bar.update(task, completed=t, total=T))
+    metrics = write_outputs(result, out, with_figures=not args.no_figures)
+    if not args.quiet:
+        print_summary(metrics, out)
+    return 0
+
+
+def print_summary(m: dict, out: Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    t = Table(title=f"{m['scenario']} seed {m['seed']}: {'stable' if m['stable'] else 'UNSTABLE'}")
+    t.add_column("metric")
+    for col in ("x", "y", "z", "xyz"):
+        t.add_column(col, justify="right")
+
+    def fmt(v):
+        return "-" if v is None else f"{v:.2f}"
+
+    if "hover" in m:
+        for key, label in (("rmse_cm", "hover RMSE [cm]"), ("max_cm", "hover max [cm]")):
+            t.add_row(label, *(fmt(m["hover"][key][a]) for a in ("x", "y", "z", "xyz")))
+    con.print(t)
+    if "waypoints" in m:
+        w = Table(title="steps (thesis sec. 5.2.1)")
+        w.add_column("metric")
+        for col in ("xy", "z_up", "z_down"):
+            w.add_column(col, justify="right")
+        for key in ("rise_time_s", "overshoot_cm", "convergence_s"):
+            w.add_row(key, *(fmt(m["waypoints"][key].get(c)) for c in ("xy", "z_up", "z_down")))
+        con.print(w)
+    if not m["stable"]:
+        con.print(f"[red]{m.get('failure')}[/red]")
+    con.print(f"real-time factor {m['realtime_factor']:.1f}x; results in {out}/")
+
+
+def cmd_bench(args) -> int:
+    from nanoflie.bench import run_benchmarks
+
+    results = run_benchmarks(args.which, physics_seconds=args.seconds)
+    text = json.dumps(results, indent=2)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,258 @@
+"""The flight loop: wires a vehicle, a pose source and a position controller on the sim clock.
+
+Events run in time order on the simulated clock: pose samples and their (lagged) arrivals,
+the controller update on each arriving pose, the setpoint stream at ``setpoint_hz``, telemetry
+draining and the ground-truth log at 100 Hz. The run is deterministic for a given scenario
+and seed: every random stream is spawned from the seed in a fixed order.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nanoflie.control.position import ThesisPositionController
+from nanoflie.control.predictive import PredictivePositionController
+from nanoflie.messages import Battery as BatteryMsg, Goal, PoseEstimate, Setpoint
+from nanoflie.scenario import Scenario
+from nanoflie.sim.crazyflie import SimCrazyflie
+from nanoflie.sim.mocap import MocapSource
+from nanoflie.sim.world import World
+
+STREAMS = ("vehicle", "disturbance", "imu", "uplink", "downlink", "pose", "camera", "kinect", "baro", "estimator")
+LOG_DT = 0.01
+
+
+def spawn_rngs(seed: int) -> dict[str, np.random.Generator]:
+    seqs = np.random.SeedSequence(seed).spawn(len(STREAMS))
+    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, seqs)}
+
+
+@dataclass
+class Timeline:
+    """The goal as a function of time, and the windows to score."""
+
+    t_active: float  # controller starts
+    t_ramp_end: float
+    start_p: np.ndarray
+    takeoff_p: np.ndarray
+    segments: list[tuple[float, float, np.ndarray, float, str]]  # t0, t1, goal, yaw, record
+    t_end: float
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario, start_p: np.ndarray) -> Timeline:
+        to = sc.mission.takeoff
+        t_active = to.wait_calibration_s
+        t_ramp_end = t_active + to.ramp_s
+        takeoff_p = np.array([start_p[0], start_p[1], to.height_m])
+        segs = [(t_active, t_ramp_end + to.settle_s, takeoff_p, 0.0, "none")]
+        t = t_ramp_end + to.settle_s
+        for s in sc.mission.segments:
+            segs.append((t, t + s.duration_s, np.array(s.goal, dtype=float), math.radians(s.yaw_deg), s.record))
+            t += s.duration_s
+        return cls(t_active, t_ramp_end, np.asarray(start_p, float), takeoff_p, segs, t)
+
+    def goal(self, t: float) -> Goal:
+        if t < self.t_ramp_end:
+            a = 0.0 if self.t_ramp_end <= self.t_active else (t - self.t_active) / (self.t_ramp_end - self.t_active)
+            a = min(1.0, max(0.0, a))
+            z = self.start_p[2] + a * (self.takeoff_p[2] - self.start_p[2])
+            return Goal(np.array([self.takeoff_p[0], self.takeoff_p[1], z]))
+        for t0, t1, g, yaw, _ in self.segments:
+            if t < t1:
+                return Goal(g, yaw)
+        t0, t1, g, yaw, _ = self.segments[-1]
+        return Goal(g, yaw)
+
+    def record_kind(self, t: float) -> str:
+        for t0, t1, _, _, rec in self.segments:
+            if t0 <= t < t1:
+                return rec
+        return "none"
+
+
+@dataclass
+class FlightLog:
+    t: list[float] = field(default_factory=list)
+    p_gt: list[np.ndarray] = field(default_factory=list)
+    q_gt: list[np.ndarray] = field(default_factory=list)
+    p_ref: list[np.ndarray] = field(default_factory=list)
+    record: list[str] = field(default_factory=list)
+    thrust_frac: list[float] = field(default_factory=list)
+    vbat: list[float] = field(default_factory=list)
+    estimates: list[PoseEstimate] = field(default_factory=list)
+    terms_t: list[float] = field(default_factory=list)
+    terms: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    setpoints: list[Setpoint] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "t": np.asarray(self.t),
+            "p_gt": np.asarray(self.p_gt).reshape(-1, 3),
+            "q_gt": np.asarray(self.q_gt).reshape(-1, 4),
+            "p_ref": np.asarray(self.p_ref).reshape(-1, 3),
+            "record": np.asarray(self.record),
+            "thrust_frac": np.asarray(self.thrust_frac),
+            "vbat": np.asarray(self.vbat),
+        }
+
+
+@dataclass
+class FlightResult:
+    scenario: Scenario
+    seed: int
+    log: FlightLog
+    timeline: Timeline
+    stable: bool
+    failure: str | None
+    duration_s: float
+    wall_s: float
+    flight_time_s: float | None
+    estimator_name: str
+    vehicle: SimCrazyflie
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.duration_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def make_controller(sc: Scenario):
+    c = sc.controller
+    if c.kind == "predictive":
+        return PredictivePositionController(c.predictive)
+    return ThesisPositionController(c.thesis_pid)
+
+
+def fly(
+    sc: Scenario,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> FlightResult:
+    """Fly ``sc`` in simulation and return the log (no files written)."""
+    seed = sc.seed if seed is None else seed
+    rngs = spawn_rngs(seed)
+    mo = sc.vehicle.motors
+    world = World(sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None)
+    vehicle = SimCrazyflie(world, sc.vehicle, rngs)
+    timeline = Timeline.from_scenario(sc, np.array(sc.world.start_p, dtype=float))
+    t_end = timeline.t_end if duration_s is None else min(duration_s, timeline.t_end)
+    if sc.mission.until_battery_empty:
+        t_end = duration_s if duration_s is not None else 900.0
+    controller = make_controller(sc)
+
+    def truth():
+        d = vehicle.data
+        qa = vehicle._qadr
+        return vehicle.t, d.qpos[qa : qa + 3].copy(), d.qpos[qa + 3 : qa + 7].copy()
+
+    if sc.pose_source.kind == "truth":
+        from dataclasses import replace
+
+        from nanoflie.sim.mocap import MocapOptions
+
+        source = MocapSource(replace(MocapOptions(), lag_s=0.0, noise_std_m=0.0, noise_yaw_deg=0.0), rngs["pose"], truth)
+    else:
+        source = MocapSource(sc.pose_source.mocap, rngs["pose"], truth)
+    log = FlightLog()
+    sp_period = 1.0 / sc.controller.setpoint_hz
+    next_sp = 0.0
+    next_log = 0.0
+    setpoint = Setpoint(0.0, 0.0, 0.0, 0.0, 0)
+    failure = None
+    flight_time = None
+    low_since = None
+    wall0 = time.perf_counter()
+    next_progress = 0.0
+    stab = sc.stability
+    lo, hi = world.bounds_lo, world.bounds_hi
+    dt = vehicle.dt
+    while vehicle.t < t_end - 1e-9:
+        t = vehicle.t
+        # events due now
+        if t >= source.next_sample_t - 1e-9:
+            source.sample()
+        for pose in source.poses(t):
+            log.estimates.append(pose)
+            if t >= timeline.t_active:
+                setpoint = controller.update(pose, timeline.goal(pose.t_receive or t))
+                terms = getattr(controller, "terms", None)
+                if terms is not None:
+                    log.terms_t.append(terms.t)
+                    for kind in ("p", "i", "d"):
+                        for axis, v in getattr(terms, kind).items():
+                            log.terms.setdefault(axis, {}).setdefault(kind, []).append(v)
+        if t >= next_sp - 1e-9:
+            next_sp += sp_period
+            sp = setpoint if t >= timeline.t_active else Setpoint(t, 0.0, 0.0, 0.0, 0)
+            vehicle.send_setpoint(Setpoint(t, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust))
+        if t >= next_log - 1e-9:
+            next_log += LOG_DT
+            for msg in vehicle.telemetry():
+                if isinstance(msg, BatteryMsg):
+                    pass
+            _, p, q = truth()
+            g = timeline.goal(t)
+            log.t.append(t)
+            log.p_gt.append(p)
+            log.q_gt.append(q)
+            log.p_ref.append(g.p_BinW)
+            log.record.append(timeline.record_kind(t))
+            log.thrust_frac.append(vehicle.thrust_fraction)
+            log.vbat.append(vehicle.battery.vbat)
+            if t > timeline.t_active + 0.5:
+                failure = _check(p, q, g, lo, hi, stab, vehicle, t > timeline.t_ramp_end)
+                if failure:
+                    break
+            if sc.mission.until_battery_empty and t > timeline.t_ramp_end + 5.0:
+                if g.p_BinW[2] - p[2] > 0.25:
+                    low_since = t if low_since is None else low_since
+                    if t - low_since > 2.0:
+                        flight_time = low_since - timeline.t_active
+                        break
+                else:
+                    low_since = None
+            if progress is not None and t >= next_progress:
+                progress(t, t_end)
+                next_progress = t + 1.0
+        t_next = min(source.next_sample_t, source.next_arrival_t(), next_sp, next_log, t_end)
+        steps = max(1, int(math.ceil((t_next - t) / dt - 1e-6)))
+        vehicle.step_until(t + steps * dt)
+    wall = time.perf_counter() - wall0
+    if progress is not None:
+        progress(vehicle.t, t_end)
+    return FlightResult(
+        scenario=sc,
+        seed=seed,
+        log=log,
+        timeline=timeline,
+        stable=failure is None,
+        failure=failure,
+        duration_s=vehicle.t,
+        wall_s=wall,
+        flight_time_s=flight_time,
+        estimator_name=source.name if sc.pose_source.kind == "mocap" else "truth",
+        vehicle=vehicle,
+    )
+
+
+def _check(p, q, goal: Goal, lo, hi, stab, vehicle: SimCrazyflie, airborne: bool) -> str | None:
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        return "diverged: non-finite state"
+    if np.any(p < lo) or np.any(p > hi):
+        return f"left the room at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m"
+    err = float(np.linalg.norm(goal.p_BinW - p))
+    if err > stab.max_error_m:
+        return f"diverged: {err:.2f} m from the goal"
+    w, x, y, z = q
+    up_z = 1.0 - 2.0 * (x * x + y * y)  # body z axis . world z
+    tilt = math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
+    if tilt > stab.max_tilt_deg:
+        return f"crashed: tilted {tilt:.0f} deg"
+    if airborne and p[2] < 0.03 and goal.p_BinW[2] > 0.2:
+        return "crashed: hit the floor"
+    return None

@@ -1,0 +1,138 @@
+"""Turning a :class:`~nanoflie.flight.FlightResult` into metrics.json, TUM files and figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from nanoflie import figures
+from nanoflie.flight import FlightResult
+from nanoflie.metrics import StepEvent, ate, hover_metrics, to_jsonable, waypoint_metrics
+from nanoflie.trajectory import Trajectory, write_tum
+
+
+def step_events(result: FlightResult) -> list[StepEvent]:
+    """Goal changes inside ``record: steps`` segments, each scored until the next change."""
+    events = []
+    segs = result.timeline.segments
+    for prev, seg in zip(segs[:-1], segs[1:]):
+        t0, t1, goal, _, rec = seg
+        if rec != "steps":
+            continue
+        delta = goal - prev[2]
+        if np.max(np.abs(delta)) < 1e-6:
+            continue
+        axis = "xyz"[int(np.argmax(np.abs(delta)))]
+        t_end = min(t1, result.duration_s)
+        if t_end - t0 < 0.5:
+            continue
+        events.append(StepEvent(t0, t_end, axis, tuple(prev[2]), tuple(goal)))
+    return events
+
+
+def trajectories(result: FlightResult) -> tuple[Trajectory, Trajectory]:
+    a = result.log.arrays()
+    gt = Trajectory(a["t"], a["p_gt"], a["q_gt"])
+    est = result.log.estimates
+    if est:
+        t = np.array([e.t for e in est])
+        order = np.argsort(t, kind="stable")
+        keep = np.concatenate([[True], np.diff(t[order]) > 0]) if len(order) else order
+        idx = order[keep]
+        e_traj = Trajectory(
+            t[idx],
+            np.array([est[i].p_BinW for i in idx]),
+            np.array([est[i].q_WtoB_wxyz for i in idx]),
+        )
+    else:
+        e_traj = Trajectory.empty()
+    return gt, e_traj
+
+
+def compute_metrics(result: FlightResult) -> dict:
+    a = result.log.arrays()
+    out: dict = {
+        "scenario": result.scenario.name,
+        "seed": int(result.seed),
+        "duration_s": float(result.duration_s),
+        "stable": bool(result.stable),
+    }
+    if not result.stable:
+        out["failure"] = result.failure
+    hover = a["record"] == "hover"
+    if hover.any():
+        out["hover"] = hover_metrics(a["p_ref"][hover], a["p_gt"][hover])
+        out["hover"]["window_s"] = float(hover.sum() * 0.01)
+    steps = step_events(result)
+    if steps:
+        out["waypoints"] = waypoint_metrics(a["t"], a["p_gt"], steps)
+    gt, est = trajectories(result)
+    est_block: dict = {"name": result.estimator_name, "frames": len(est), "lost_frames": 0}
+    if len(est) >= 3:
+        e = ate(gt, est, align="none", max_dt=0.006)
+        est_block.update({"ate_rmse_cm": e["rmse_cm"], "ate_max_cm": e["max_cm"], "scale_error_pct": None})
+    out["estimator"] = est_block
+    out["realtime_factor"] = float(result.realtime_factor)
+    if result.flight_time_s is not None:
+        out["flight_time_s"] = float(result.flight_time_s)
+    v = result.vehicle
+    out["vehicle"] = {
+        "hover_throttle_start": _mean_window(a, 0.0, 0.2),
+        "hover_throttle_end": _mean_window(a, 0.8, 1.0),
+        "vbat_end_v": float(a["vbat"][-1]) if len(a["vbat"]) else None,
+        "motor_gain": [float(g) for g in v.motor_gain],
+        "downlink_bytes_s": float(v.downlink_bytes_s),
+    }
+    return to_jsonable(out)
+
+
+def _mean_window(a: dict, f0: float, f1: float) -> float | None:
+    rec = a["record"] != "none"
+    if not rec.any():
+        return None
+    idx = np.flatnonzero(rec)
+    n = len(idx)
+    sel = idx[int(f0 * n) : max(int(f0 * n) + 1, int(f1 * n))]
+    return float(np.mean(a["thrust_frac"][sel]))
+
+
+def write_outputs(result: FlightResult, out_dir: Path, with_figures: bool = True) -> dict:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    metrics = compute_metrics(result)
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+    gt, est = trajectories(result)
+    write_tum(out_dir / "ground_truth.tum", gt)
+    write_tum(out_dir / "estimate.tum", est)
+    if with_figures:
+        write_figures(result, out_dir, metrics)
+    return metrics
+
+
+def write_figures(result: FlightResult, out_dir: Path, metrics: dict) -> list[Path]:
+    a = result.log.arrays()
+    paths = []
+    name = result.scenario.name
+    rec = a["record"] != "none"
+    sel = rec if rec.any() else np.ones(len(a["t"]), bool)
+    est = result.log.estimates
+    t_est = np.array([e.t for e in est]) if est else None
+    p_est = np.array([e.p_BinW for e in est]) if est else None
+    if "hover" in metrics:
+        h = a["record"] == "hover"
+        paths.append(figures.plot_hover_3d(
+            out_dir / "hover_3d.png", a["p_gt"][h], a["p_ref"][h], title=name,
+            rmse_cm=metrics["hover"]["rmse_cm"]["xyz"]))
+    if "waypoints" in metrics:
+        goals = np.array([s[2] for s in result.timeline.segments])
+        paths.append(figures.plot_waypoints_3d(out_dir / "waypoints_3d.png", a["p_gt"][sel], goals, title=name))
+    paths.append(figures.plot_axes(
+        out_dir / "axes.png", a["t"][sel], a["p_gt"][sel], a["p_ref"][sel],
+        p_est=p_est, t_est=t_est, title=name))
+    if result.log.terms_t:
+        t_terms = np.array(result.log.terms_t)
+        terms = {ax: {k: np.array(v) for k, v in d.items()} for ax, d in result.log.terms.items()}
+        paths.append(figures.plot_controller_terms(out_dir / "controller_terms.png", t_terms, terms, title=name))
+    paths.append(figures.plot_battery(out_dir / "battery.png", a["t"], a["vbat"], a["thrust_frac"], title=name))
+    return paths

@@ -1,0 +1,130 @@
+"""Rotor thrust from PWM and battery voltage, first-order motor lag, and the battery.
+
+Thrust curve: the per-motor static thrust as a cubic in the motor voltage
+v = vbat * PWM / 65535 (Bitcraze's legacy-prop fit, shared/FACTS.md), times ``thrust_scale``.
+The thesis vehicle (CF1, 7 mm motors, 25.5 g with the camera) hovers at about 90 % throttle
+with the payload and 95 % with the camera powered (fig. 7.2): ``thrust_scale`` is fixed so that
+the default ``crazyflie1_camera`` reproduces that (docs/calibration.md).
+
+Battery: a 1-cell LiPo with an open-circuit voltage curve over the state of charge and an
+internal resistance. Motor electrical power follows momentum theory, P = c F^1.5 per rotor,
+plus the electronics and, when powered, the camera and transmitter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from nanoflie.config import bounded
+
+PWM_FULL = 65535.0
+
+
+@dataclass(frozen=True)
+class MotorOptions:
+    thrust_poly: tuple[float, float, float, float] = (-0.014831, 0.047245, -0.018474, 0.005961)
+    thrust_scale: float = bounded(0.37, 0.05, 5.0, "multiplies the CF2 legacy-prop curve")
+    lag: bool = True
+    time_constant_s: float = bounded(0.072, 0.001, 1.0, "first-order motor lag (arXiv 2404.07837)")
+    torque_per_thrust_m: float = bounded(0.005964552, 0.0, 0.05, "yaw torque / thrust (Förster)")
+    imbalance: bool = True
+    imbalance_std: float = bounded(0.015, 0.0, 0.2, "relative std of per-motor thrust gain")
+    omega_per_pwm: float = 0.04076521  # rad/s per PWM count (Förster 2015)
+    omega_offset: float = 380.8359  # rad/s
+
+
+def motor_thrust_n(pwm: float, vbat: float, opts: MotorOptions) -> float:
+    """Static thrust of one rotor in newtons (never negative)."""
+    if pwm <= 0.0:
+        return 0.0
+    v = vbat * pwm / PWM_FULL
+    c0, c1, c2, c3 = opts.thrust_poly
+    f = c0 + v * (c1 + v * (c2 + v * c3))
+    return f * opts.thrust_scale if f > 0.0 else 0.0
+
+
+def pwm_for_thrust(thrust_n: float, vbat: float, opts: MotorOptions) -> float:
+    """Inverse of :func:`motor_thrust_n` by bisection (for trims and tests)."""
+    lo, hi = 0.0, PWM_FULL
+    if motor_thrust_n(hi, vbat, opts) < thrust_n:
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if motor_thrust_n(mid, vbat, opts) < thrust_n:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def lag_alpha(dt: float, opts: MotorOptions) -> float:
+    """Exact discretisation of the first-order lag over one step."""
+    return 1.0 - math.exp(-dt / opts.time_constant_s) if opts.lag else 1.0
+
+
+# LiPo open-circuit voltage against state of charge (typical 1S curve).
+_OCV_SOC = (0.0, 0.05, 0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80, 0.90, 1.00)
+_OCV_V = (3.27, 3.50, 3.61, 3.69, 3.73, 3.77, 3.80, 3.84, 3.89, 3.96, 4.06, 4.18)
+
+
+@dataclass(frozen=True)
+class BatteryOptions:
+    discharge: bool = True
+    capacity_mah: float = bounded(170.0, 1.0, 10000.0)
+    initial_soc: float = bounded(1.0, 0.0, 1.0)
+    internal_resistance_ohm: float = bounded(0.22, 0.0, 5.0)
+    electronics_current_a: float = bounded(0.06, 0.0, 5.0, "MCU, radio, sensors")
+    camera_current_a: float = bounded(0.22, 0.0, 5.0, "camera + 5.8 GHz transmitter")
+    motor_power_coeff: float = bounded(22.0, 0.0, 1000.0, "electrical W per rotor per N^1.5")
+    low_v: float = 3.2
+    critical_v: float = 3.0
+
+
+def ocv(soc: float) -> float:
+    """Open-circuit voltage by linear interpolation."""
+    if soc <= 0.0:
+        return _OCV_V[0]
+    if soc >= 1.0:
+        return _OCV_V[-1]
+    for i in range(1, len(_OCV_SOC)):
+        if soc <= _OCV_SOC[i]:
+            s0, s1 = _OCV_SOC[i - 1], _OCV_SOC[i]
+            v0, v1 = _OCV_V[i - 1], _OCV_V[i]
+            return v0 + (v1 - v0) * (soc - s0) / (s1 - s0)
+    return _OCV_V[-1]
+
+
+class Battery:
+    def __init__(self, opts: BatteryOptions, camera_powered: bool):
+        self.opts = opts
+        self.camera_powered = camera_powered
+        self.soc = opts.initial_soc
+        self.current_a = opts.electronics_current_a
+        self.vbat = ocv(self.soc) - opts.internal_resistance_ohm * self.current_a
+
+    def update(self, rotor_thrusts_n: tuple[float, ...] | list[float], dt: float) -> float:
+        """Advance by ``dt`` with the present rotor thrusts; returns the loaded voltage."""
+        o = self.opts
+        p_motors = 0.0
+        for f in rotor_thrusts_n:
+            if f > 0.0:
+                p_motors += o.motor_power_coeff * f * math.sqrt(f)
+        v_prev = max(self.vbat, 2.5)
+        current = o.electronics_current_a + p_motors / v_prev
+        if self.camera_powered:
+            current += o.camera_current_a
+        self.current_a = current
+        if o.discharge:
+            self.soc = max(0.0, self.soc - current * dt / (o.capacity_mah * 3.6))
+        self.vbat = ocv(self.soc) - o.internal_resistance_ohm * current
+        return self.vbat
+
+    @property
+    def state(self) -> int:
+        """pm.state as the firmware reports it: 0 battery, 3 low power (2014 numbering)."""
+        return 3 if self.vbat < self.opts.low_v else 0
+
+    @property
+    def level_pct(self) -> int:
+        return int(round(100.0 * self.soc))

@@ -1,0 +1,82 @@
+"""The compiled MuJoCo world: a room with a vehicle, and the indices the simulator needs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from nanoflie.config import bounded
+
+
+@dataclass(frozen=True)
+class WorldOptions:
+    room: Literal["mocap_lab", "office"] = "mocap_lab"
+    physics_dt: float = bounded(0.002, 0.0005, 0.004, "must divide the firmware rate loop")
+    start_p: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start_yaw_deg: float = bounded(0.0, -180.0, 180.0)
+    extras: tuple[str, ...] = field(default_factory=tuple)  # e.g. ("kinect_ceiling",)
+
+
+class World:
+    """Owns ``model`` and ``data`` and names the vehicle's parts by index."""
+
+    def __init__(
+        self,
+        vehicle_model: str,
+        options: WorldOptions,
+        mjcf_root=None,
+        motor_time_constant_s: float | None = None,
+    ):
+        from nanoflie import models
+
+        self.options = options
+        if mjcf_root is None:
+            mjcf_root = models.build_world(
+                vehicle_model,
+                options.room,
+                start_pos=options.start_p,
+                start_yaw_rad=np.deg2rad(options.start_yaw_deg),
+                timestep=options.physics_dt,
+            )
+        self.mjcf_root = mjcf_root
+        if motor_time_constant_s is not None:
+            # First-order motor lag as MuJoCo actuator dynamics (exact integration, no Python cost).
+            for act in mjcf_root.find_all("actuator"):
+                if act.name and act.name.startswith("thrust"):
+                    act.dyntype = "filterexact"
+                    act.dynprm = [motor_time_constant_s]
+        xml = mjcf_root.to_xml_string()
+        self.model = mujoco.MjModel.from_xml_string(xml, mjcf_root.get_assets())
+        self.model.opt.timestep = options.physics_dt
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        body_name = models.vehicle_body_name()
+        self.vehicle_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body_name)
+        if self.vehicle_body < 0:
+            raise RuntimeError(f"vehicle body {body_name!r} not found in the compiled world")
+        jnt = m.body_jntadr[self.vehicle_body]
+        self.qpos_adr = int(m.jnt_qposadr[jnt])
+        self.qvel_adr = int(m.jnt_dofadr[jnt])
+        self.thrust_actuators = [self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"cf/thrust{i}") for i in range(1, 5)]
+        gyro = self._id(mujoco.mjtObj.mjOBJ_SENSOR, "cf/gyro")
+        acc = self._id(mujoco.mjtObj.mjOBJ_SENSOR, "cf/accel")
+        self.gyro_adr = int(m.sensor_adr[gyro])
+        self.acc_adr = int(m.sensor_adr[acc])
+        self.vehicle_mass = float(m.body_subtreemass[self.vehicle_body])
+        rotor_site = self._id(mujoco.mjtObj.mjOBJ_SITE, "cf/rotor1")
+        mujoco.mj_forward(m, self.data)
+        self.rotor_height_offset = float(
+            self.data.site_xpos[rotor_site][2] - self.data.xpos[self.vehicle_body][2]
+        )
+        # Height of the rotor plane above the floor = body z + offset; the gain needs z_rotor.
+        self.rotor_height_offset = -self.rotor_height_offset
+        self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
+
+    def _id(self, kind, name: str) -> int:
+        i = mujoco.mj_name2id(self.model, kind, name)
+        if i < 0:
+            raise RuntimeError(f"{name!r} not found in the compiled world")
+        return i
