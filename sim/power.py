@@ -24,7 +24,7 @@ PWM_FULL = 65535.0
 @dataclass(frozen=True)
 class MotorOptions:
     thrust_poly: tuple[float, float, float, float] = (-0.014831, 0.047245, -0.018474, 0.005961)
-    thrust_scale: float = bounded(0.37, 0.05, 5.0, "multiplies the CF2 legacy-prop curve")
+    thrust_scale: float = bounded(0.42, 0.05, 5.0, "multiplies the CF2 legacy-prop curve")
     lag: bool = True
     time_constant_s: float = bounded(0.072, 0.001, 1.0, "first-order motor lag (arXiv 2404.07837)")
     torque_per_thrust_m: float = bounded(0.005964552, 0.0, 0.05, "yaw torque / thrust (Förster)")
@@ -73,10 +73,10 @@ class BatteryOptions:
     discharge: bool = True
     capacity_mah: float = bounded(170.0, 1.0, 10000.0)
     initial_soc: float = bounded(1.0, 0.0, 1.0)
-    internal_resistance_ohm: float = bounded(0.22, 0.0, 5.0)
+    internal_resistance_ohm: float = bounded(0.10, 0.0, 5.0)
     electronics_current_a: float = bounded(0.06, 0.0, 5.0, "MCU, radio, sensors")
-    camera_current_a: float = bounded(0.22, 0.0, 5.0, "camera + 5.8 GHz transmitter")
-    motor_power_coeff: float = bounded(22.0, 0.0, 1000.0, "electrical W per rotor per N^1.5")
+    camera_current_a: float = bounded(0.45, 0.0, 5.0, "camera + 5.8 GHz transmitter")
+    motor_power_coeff: float = bounded(78.0, 0.0, 1000.0, "electrical W per rotor per N^1.5")
     low_v: float = 3.2
     critical_v: float = 3.0
 

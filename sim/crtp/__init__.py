@@ -1,1 +1,21 @@
-"""nanoflie subpackage."""
+"""The simulated Crazyflie's CRTP peer: cflib connects to it over ``udp://``.
+
+See ``peer.CrtpPeer`` (the server), ``bridge.FirmwareBridge`` (the seam to the simulated
+firmware) and ``bridge.FakeFirmware`` (for tests).
+"""
+
+from nanoflie.sim.crtp.bridge import (
+    FakeFirmware,
+    FirmwareBridge,
+    LogVariable,
+    Parameter,
+    standard_log_names,
+    standard_param_names,
+)
+from nanoflie.sim.crtp.peer import CrtpPeer, PeerOptions, PeerStats
+from nanoflie.sim.crtp.throttle import LinkOptions
+
+__all__ = [
+    "CrtpPeer", "FakeFirmware", "FirmwareBridge", "LinkOptions", "LogVariable", "Parameter",
+    "PeerOptions", "PeerStats", "standard_log_names", "standard_param_names",
+]

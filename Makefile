@@ -1,0 +1,40 @@
+# nanoflie: the README's two commands, `make fly` and `make test`, on a fresh machine.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PYTHON ?= python3
+SCENARIO ?= hover_mocap
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+
+.PHONY: fly test lint bench regress clean system-deps
+
+# Debian packages for offscreen rendering through EGL on Mesa (CPU). Installed only if missing.
+system-deps:
+	@if ! ldconfig -p | grep -q 'libEGL.so.1' || ! ldconfig -p | grep -q 'libEGL_mesa'; then \
+	  echo "installing Mesa EGL (libegl1 libegl-mesa0 libgl1-mesa-dri)"; \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 >/dev/null; \
+	  else sudo apt-get update -qq && sudo apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libglx-mesa0 >/dev/null; fi; \
+	fi
+
+$(VENV)/.installed: pyproject.toml | system-deps
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $@
+
+fly: $(VENV)/.installed
+	$(VENV)/bin/nanoflie fly $(SCENARIO)
+	@echo "results: runs/$(SCENARIO)-0/ (metrics.json, ground_truth.tum, estimate.tum, *.png)"
+
+test: $(VENV)/.installed
+	$(VENV)/bin/pytest -q -p no:cacheprovider
+
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check .
+
+bench: $(VENV)/.installed
+	$(VENV)/bin/nanoflie bench all --json runs/bench.json
+
+clean:
+	rm -rf runs .pytest_cache

@@ -1,0 +1,97 @@
+"""Kinect benchmark: ms per frame for the noise model, rendering and the tracker.
+
+``bench_kinect(n)`` returns a dict of figures; ``python benchmarks/bench_kinect.py [N]`` prints
+it as JSON. It measures and asserts nothing (budgets in DESIGN.md: depth frame <= 10 ms, tracker
+<= 3 ms). Rendering uses ``nanoflie.models.build_world`` with a ceiling Kinect when available,
+otherwise a small scene of its own.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from nanoflie.estimation.kinect import (
+    KINECT_V1,
+    BackgroundModel,
+    BackgroundOptions,
+    Detector,
+    DetectorOptions,
+)
+from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions, add_kinect, apply_kinect_noise
+
+import nanoflie  # noqa: F401  (selects the EGL backend before mujoco loads)
+
+
+def _stats(ms: list[float]) -> dict[str, float]:
+    a = np.asarray(ms)
+    return {"p50": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max()),
+            "mean": float(a.mean())}
+
+
+def _time(fn: Any, n: int) -> dict[str, float]:
+    fn()
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        out.append(1e3 * (time.perf_counter() - t0))
+    return _stats(out)
+
+
+def _world() -> tuple[Any, str]:
+    from dm_control import mjcf
+
+    try:
+        from nanoflie.models import build_world
+
+        root = build_world()
+        source = "nanoflie.models.build_world"
+    except Exception as exc:  # the world is written concurrently; fall back to a test scene
+        root = mjcf.RootElement()
+        root.worldbody.add("geom", type="plane", size=[4, 4, 0.1])
+        root.worldbody.add("geom", type="box", size=[0.2, 0.3, 0.4], pos=[0.5, 0.3, 0.4])
+        source = f"own scene ({type(exc).__name__}: {exc})"
+    root.visual.quality.shadowsize = 0
+    add_kinect(root, "ceiling")
+    return root, source
+
+
+def bench_kinect(n: int = 100) -> dict[str, Any]:
+    import mujoco
+
+    rng = np.random.default_rng(0)
+    out: dict[str, Any] = {"frames": n, "resolution": [KINECT_V1.width, KINECT_V1.height]}
+    root, source = _world()
+    model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    rig = KinectRig(model, "kinect", KinectRigOptions(), rng)
+    out["world"] = source
+    out["render_ms"] = _time(lambda: rig.render_true(data), max(5, n // 4))
+    truth = rig.render_true(data)
+    out["noise_ms"] = _time(lambda: apply_kinect_noise(truth, rng), n)
+
+    bg = np.where(np.isfinite(truth), truth, np.nan).astype(np.float32)
+    model_bg = BackgroundModel(BackgroundOptions(n_frames=10))
+    for _ in range(10):
+        model_bg.add(apply_kinect_noise(bg, rng))
+    B = model_bg.background
+    scene = truth.copy()
+    vv, uu = np.mgrid[0 : KINECT_V1.height, 0 : KINECT_V1.width]
+    scene[(uu - 300) ** 2 + (vv - 200) ** 2 <= 14**2] = 1.5  # a 4 cm blob 1.5 m away
+    frames = [apply_kinect_noise(scene, rng) for _ in range(8)]
+    for s in (1, 2):
+        det = Detector(DetectorOptions(downsample=s))
+        it = iter(range(10**9))
+        out[f"tracker_ms_downsample{s}"] = _time(
+            lambda det=det, it=it: det.detect(frames[next(it) % len(frames)], B), n)
+    rig.close()
+    return out
+
+
+if __name__ == "__main__":
+    print(json.dumps(bench_kinect(int(sys.argv[1]) if len(sys.argv) > 1 else 100), indent=2))

@@ -1,0 +1,85 @@
+"""``nanoflie bench``: measured figures as JSON. Benchmarks measure; they never assert."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def _machine() -> dict:
+    return {"cpu_count": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine()}
+
+
+def bench_physics(seconds: float = 20.0) -> dict:
+    """Physics plus the onboard stack (IMU, Mahony, attitude and rate PID, mixer, motors,
+    battery, aero, radio link, telemetry) at firmware rates, no rendering; then the same with
+    the host side (mocap and the thesis position controller) in the loop."""
+    from nanoflie.flight import fly, spawn_rngs
+    from nanoflie.messages import Setpoint
+    from nanoflie.scenario import load_scenario
+    from nanoflie.sim.crazyflie import SimCrazyflie
+    from nanoflie.sim.world import World
+
+    sc = load_scenario("hover_mocap")
+    mo = sc.vehicle.motors
+    world = World(sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None)
+    vehicle = SimCrazyflie(world, sc.vehicle, spawn_rngs(0))
+    thrust = int(sc.controller.thesis_pid.hover_thrust_pwm)
+    vehicle.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
+    vehicle.step_until(0.5)
+    t_sim0 = vehicle.t
+    w0 = time.perf_counter()
+    while vehicle.t < t_sim0 + seconds:
+        vehicle.send_setpoint(Setpoint(vehicle.t, 0.0, 0.0, 0.0, thrust))
+        vehicle.step_until(vehicle.t + 0.01)
+        vehicle.telemetry()
+    wall = time.perf_counter() - w0
+    steps = seconds / vehicle.dt
+    closed = fly(sc, duration_s=seconds)
+    return {
+        "physics_dt_s": vehicle.dt,
+        "firmware": sc.vehicle.firmware,
+        "vehicle_only": {
+            "sim_s": seconds,
+            "wall_s": wall,
+            "steps_per_s": steps / wall,
+            "realtime_factor": seconds / wall,
+            "us_per_step": wall / steps * 1e6,
+        },
+        "closed_loop_mocap": {
+            "sim_s": closed.duration_s,
+            "wall_s": closed.wall_s,
+            "realtime_factor": closed.realtime_factor,
+        },
+    }
+
+
+def _optional(module: str, func: str, **kwargs) -> dict:
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        return {"available": False, "reason": str(exc)}
+    fn = getattr(mod, func, None)
+    if fn is None:
+        return {"available": False, "reason": f"{module}.{func} missing"}
+    return fn(**kwargs)
+
+
+def run_benchmarks(which: str = "all", physics_seconds: float = 20.0) -> dict:
+    out: dict = {"machine": _machine(), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    np.random.default_rng(0)
+    if which in ("physics", "all"):
+        out["physics"] = bench_physics(physics_seconds)
+    if which in ("camera", "all"):
+        out["camera"] = _optional("benchmarks.bench_camera", "bench_camera")
+    if which in ("kinect", "all"):
+        out["kinect"] = _optional("benchmarks.bench_kinect", "bench_kinect")
+    if which in ("vislam", "all"):
+        out["vislam"] = {"available": False, "reason": "the VI-SLAM is not in this version yet"}
+    if which in ("env", "all"):
+        out["env"] = {"available": False, "reason": "the gym environments are not in this version yet"}
+    return out
