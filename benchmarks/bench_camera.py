@@ -1,0 +1,116 @@
+"""Benchmark: the PAL fisheye camera, ms per 720x576 interlaced frame with all artefacts.
+
+Two fields are rendered (the vehicle moving between them), remapped, woven and put through the
+whole PAL chain: noise, border, motor interference (unregulated supply, 90 % thrust) and
+transmission corruption (20 %). The scene is ``build_world("crazyflie1_camera", "mocap_lab")``
+with the camera ``cf/pal`` when nanoflie.models provides it, else a textured room of its own.
+It measures; it asserts nothing. ``python benchmarks/bench_camera.py`` prints JSON.
+"""
+
+from __future__ import annotations
+
+import nanoflie  # noqa: F401  (sets MUJOCO_GL=egl before mujoco is imported)
+
+# isort: split
+
+import dataclasses
+import json
+import os
+import time
+
+import mujoco
+import numpy as np
+from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions
+from nanoflie.sim.sensors.pal_chain import InterferenceOptions
+from nanoflie.sim.sensors.pal_corruption import CorruptionOptions
+
+FALLBACK_SCENE = """
+<mujoco>
+  <visual><quality shadowsize="0"/></visual>
+  <asset>
+    <texture name="floor" type="2d" builtin="checker" width="512" height="512" rgb1=".8 .8 .8"
+             rgb2=".2 .2 .2" mark="random" random="0.05" markrgb="1 1 1"/>
+    <texture name="wall" type="2d" builtin="flat" width="512" height="512" rgb1=".5 .45 .4"
+             mark="random" random="0.2" markrgb="1 1 1"/>
+    <material name="floor" texture="floor" texrepeat="10 10"/>
+    <material name="wall" texture="wall" texrepeat="4 2"/>
+  </asset>
+  <worldbody>
+    <light pos="0 0 3" dir="0 0 -1" castshadow="false"/>
+    <geom type="plane" size="5 5 0.1" material="floor"/>
+    <geom type="box" pos="4 0 1.5" size="0.05 5 1.5" material="wall"/>
+    <geom type="box" pos="0 4 1.5" size="5 0.05 1.5" material="wall"/>
+    <geom type="box" pos="0 -4 1.5" size="5 0.05 1.5" material="wall"/>
+    <geom type="box" pos="2 1 0.4" size="0.3 0.3 0.4" rgba=".7 .2 .2 1"/>
+    <geom type="cylinder" pos="2.5 -1 0.6" size="0.2 0.6" rgba=".2 .3 .7 1"/>
+    <body name="cf" pos="0 0 1">
+      <freejoint/>
+      <geom type="box" size="0.04 0.04 0.01" rgba=".1 .1 .1 1"/>
+      <camera name="pal" pos="0.02 0 -0.015" xyaxes="0 -1 0 0 0 1"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _scene() -> tuple[mujoco.MjModel, str, str]:
+    try:
+        from nanoflie.models import build_world
+
+        root = build_world("crazyflie1_camera", "mocap_lab")
+        model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+        return model, "cf/pal", "build_world(crazyflie1_camera, mocap_lab)"
+    except ImportError:
+        return mujoco.MjModel.from_xml_string(FALLBACK_SCENE), "pal", "fallback textured room"
+
+
+def bench_camera(n_frames: int = 50, options: PalCameraOptions | None = None) -> dict:
+    """Time ``n_frames`` interlaced frames (after 3 warm-up frames); figures in ms."""
+    model, camera_name, scene = _scene()
+    data = mujoco.MjData(model)
+    if model.nq >= 7:  # lift the free-flying vehicle off the floor
+        data.qpos[2] += 1.0
+    mujoco.mj_forward(model, data)
+    options = options or dataclasses.replace(
+        PalCameraOptions(),
+        interference=InterferenceOptions(regulator=False),
+        corruption=CorruptionOptions(rate=0.2),
+    )
+    rng = np.random.default_rng(0)
+    total, render, chain = [], [], []
+    with PalCamera(model, camera_name, options, rng) as cam:
+        for i in range(n_frames + 3):
+            t0 = time.perf_counter()
+            older = cam.render_field(data, cam.options.older_parity)
+            if model.nq >= 7:
+                data.qpos[1] += 0.01  # the vehicle moves between the fields
+                mujoco.mj_forward(model, data)
+            t1 = time.perf_counter()
+            newer = cam.render_field(data, 1 - cam.options.older_parity)
+            t2 = time.perf_counter()
+            cam.compose(older, newer, t_capture=0.04 * i, thrust_frac=0.9, vbat_v=3.6, seq=i)
+            t3 = time.perf_counter()
+            if i >= 3:
+                total.append((t3 - t0) * 1e3)
+                render.append((t1 - t0 + t2 - t1) * 1e3)
+                chain.append((t3 - t2) * 1e3)
+        view = cam.view
+    arr = np.array(total)
+    return {
+        "scene": scene,
+        "frames": n_frames,
+        "image": [576, 720, 3] if options.colour else [576, 720],
+        "pinhole_per_field": [view.field_height, view.width],
+        "pinhole_fovy_deg": round(view.fovy_deg, 2),
+        "supersample": options.remap.supersample,
+        "frame_ms": {"p50": float(np.percentile(arr, 50)), "p95": float(np.percentile(arr, 95)),
+                     "mean": float(arr.mean()), "max": float(arr.max())},
+        "two_fields_render_remap_ms_mean": float(np.mean(render)),
+        "chain_ms_mean": float(np.mean(chain)),
+        "budget_ms": 25.0,
+        "load_avg_1min_after": round(os.getloadavg()[0], 2),
+    }
+
+
+if __name__ == "__main__":
+    print(json.dumps(bench_camera(), indent=2))
