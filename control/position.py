@@ -24,21 +24,22 @@ from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 
 @dataclass(frozen=True)
 class ThesisPidOptions:
-    kp_xy_deg_m: float = bounded(12.0, 0.0, 200.0)
+    kp_xy_deg_m: float = bounded(26.0, 0.0, 200.0)
     ki_xy_deg_ms: float = bounded(0.0, 0.0, 200.0, "the thesis used PD (no integral)")
-    kd_xy_deg_s_m: float = bounded(8.0, 0.0, 200.0)
+    kd_xy_deg_s_m: float = bounded(14.0, 0.0, 200.0)
     i_limit_xy_m_s: float = bounded(1.0, 0.0, 100.0)
-    kp_z_pwm_m: float = bounded(12000.0, 0.0, 1e6)
-    ki_z_pwm_ms: float = bounded(8000.0, 0.0, 1e6)
-    kd_z_pwm_s_m: float = bounded(8000.0, 0.0, 1e6)
-    i_limit_z_m_s: float = bounded(2.0, 0.0, 100.0, "integral clamp, in m s")
-    hover_thrust_pwm: float = bounded(54000.0, 0.0, 65535.0, "constant thrust offset")
+    kp_z_pwm_m: float = bounded(15000.0, 0.0, 1e6)
+    ki_z_pwm_ms: float = bounded(20000.0, 0.0, 1e6)
+    kd_z_pwm_s_m: float = bounded(6000.0, 0.0, 1e6)
+    i_limit_z_m_s: float = bounded(0.25, 0.0, 100.0, "integral clamp, in m s")
+    hover_thrust_pwm: float = bounded(55000.0, 0.0, 65535.0, "constant thrust offset")
     kp_yaw_deg_s_deg: float = bounded(2.0, 0.0, 50.0)
     max_angle_deg: float = bounded(20.0, 1.0, 60.0)
     max_yawrate_deg_s: float = bounded(90.0, 0.0, 720.0)
     thrust_min_pwm: float = bounded(20000.0, 0.0, 65535.0)
     thrust_max_pwm: float = bounded(60000.0, 0.0, 65535.0)
-    d_cutoff_hz: float = bounded(0.0, 0.0, 1000.0, "low-pass on the D term; 0 = off")
+    thrust_range_pwm: float = bounded(8000.0, 0.0, 65535.0, "threshold on |thrust - hover|")
+    d_cutoff_hz: float = bounded(1.0, 0.0, 1000.0, "low-pass on the D term; 0 = off")
     max_dt_s: float = bounded(0.5, 0.001, 10.0, "a larger pose gap resets the D terms")
 
 
@@ -96,6 +97,7 @@ class ThesisPositionController:
                 st.prev_error = err
         out_x = pid_step(self._x, 0.0, 0.0, dt, g_xy, "error", error=ex)
         out_y = pid_step(self._y, 0.0, 0.0, dt, g_xy, "error", error=ey)
+        integ_before = self._z.integ
         out_z = pid_step(self._z, 0.0, 0.0, dt, g_z, "error", error=ez)
         if o.d_cutoff_hz > 0.0:
             a = 1.0 - math.exp(-2.0 * math.pi * o.d_cutoff_hz * dt)
@@ -107,7 +109,12 @@ class ThesisPositionController:
         lim = o.max_angle_deg
         pitch = max(-lim, min(lim, out_x))
         roll = max(-lim, min(lim, -out_y))
-        thrust = o.hover_thrust_pwm + out_z
+        if abs(out_z) > o.thrust_range_pwm and out_z * ez > 0.0:
+            # anti-windup: no integration while the thrust sits on its threshold
+            out_z -= self._z.out_i - g_z.ki * integ_before
+            self._z.integ = integ_before
+            self._z.out_i = g_z.ki * integ_before
+        thrust = o.hover_thrust_pwm + max(-o.thrust_range_pwm, min(o.thrust_range_pwm, out_z))
         thrust = max(o.thrust_min_pwm, min(o.thrust_max_pwm, thrust))
         eyaw = wrap_deg(math.degrees(goal.yaw_rad - yaw))
         yawrate = max(-o.max_yawrate_deg_s, min(o.max_yawrate_deg_s, -o.kp_yaw_deg_s_deg * eyaw))

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nanoflie.control.position import ThesisPositionController
+from nanoflie.errors import ScenarioError
 from nanoflie.control.predictive import PredictivePositionController
 from nanoflie.messages import Battery as BatteryMsg, Goal, PoseEstimate, Setpoint
 from nanoflie.scenario import Scenario
@@ -25,6 +26,7 @@ from nanoflie.sim.world import World
 
 STREAMS = ("vehicle", "disturbance", "imu", "uplink", "downlink", "pose", "camera", "kinect", "baro", "estimator")
 LOG_DT = 0.01
+BARE_CF1_MASS_KG = 0.01846  # thesis Table 7.1: the Crazyflie without the camera payload
 
 
 def spawn_rngs(seed: int) -> dict[str, np.random.Generator]:
@@ -67,6 +69,15 @@ class Timeline:
                 return Goal(g, yaw)
         t0, t1, g, yaw, _ = self.segments[-1]
         return Goal(g, yaw)
+
+    def previous_goal(self, t: float) -> np.ndarray:
+        """The goal before the one active at ``t`` (the start of the current step)."""
+        prev = self.takeoff_p
+        for t0, t1, g, _, _ in self.segments:
+            if t < t1:
+                return prev
+            prev = g
+        return prev
 
     def record_kind(self, t: float) -> str:
         for t0, t1, _, _, rec in self.segments:
@@ -138,6 +149,10 @@ def fly(
     rngs = spawn_rngs(seed)
     mo = sc.vehicle.motors
     world = World(sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None)
+    if not sc.vehicle.payload:
+        if sc.vehicle.model != "crazyflie1_camera":
+            raise ScenarioError("payload: false applies to crazyflie1_camera only", key="vehicle.payload")
+        world.set_vehicle_mass(BARE_CF1_MASS_KG)
     vehicle = SimCrazyflie(world, sc.vehicle, rngs)
     timeline = Timeline.from_scenario(sc, np.array(sc.world.start_p, dtype=float))
     t_end = timeline.t_end if duration_s is None else min(duration_s, timeline.t_end)
@@ -205,7 +220,7 @@ def fly(
             log.thrust_frac.append(vehicle.thrust_fraction)
             log.vbat.append(vehicle.battery.vbat)
             if t > timeline.t_active + 0.5:
-                failure = _check(p, q, g, lo, hi, stab, vehicle, t > timeline.t_ramp_end)
+                failure = _check(p, q, g, timeline.previous_goal(t), lo, hi, stab, t > timeline.t_ramp_end)
                 if failure:
                     break
             if sc.mission.until_battery_empty and t > timeline.t_ramp_end + 5.0:
@@ -240,14 +255,21 @@ def fly(
     )
 
 
-def _check(p, q, goal: Goal, lo, hi, stab, vehicle: SimCrazyflie, airborne: bool) -> str | None:
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    n2 = float(ab @ ab)
+    u = 0.0 if n2 == 0.0 else min(1.0, max(0.0, float((p - a) @ ab) / n2))
+    return float(np.linalg.norm(p - (a + u * ab)))
+
+
+def _check(p, q, goal: Goal, prev_goal: np.ndarray, lo, hi, stab, airborne: bool) -> str | None:
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
         return "diverged: non-finite state"
     if np.any(p < lo) or np.any(p > hi):
         return f"left the room at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m"
-    err = float(np.linalg.norm(goal.p_BinW - p))
+    err = _segment_distance(p, prev_goal, goal.p_BinW)
     if err > stab.max_error_m:
-        return f"diverged: {err:.2f} m from the goal"
+        return f"diverged: {err:.2f} m from the path to the goal"
     w, x, y, z = q
     up_z = 1.0 - 2.0 * (x * x + y * y)  # body z axis . world z
     tilt = math.degrees(math.acos(max(-1.0, min(1.0, up_z))))

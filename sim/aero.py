@@ -31,7 +31,7 @@ class AeroOptions:
 @dataclass(frozen=True)
 class DisturbanceOptions:
     enabled: bool = True
-    turbulence_std_m_s: float = bounded(0.25, 0.0, 5.0, "per-axis horizontal wind std")
+    turbulence_std_m_s: float = bounded(0.12, 0.0, 5.0, "per-axis horizontal wind std")
     turbulence_z_ratio: float = bounded(0.3, 0.0, 2.0, "vertical wind std / horizontal")
     turbulence_tau_s: float = bounded(1.5, 0.01, 60.0, "wind correlation time")
     gust_rate_hz: float = bounded(0.05, 0.0, 10.0)

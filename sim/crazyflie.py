@@ -52,6 +52,7 @@ class VehicleOptions:
     firmware: Literal["cf1_2014", "cf2"] = "cf1_2014"
     camera_powered: bool = True
     regulator: bool = True
+    payload: bool = True  # crazyflie1_camera only: False flies the bare 18.46 g Crazyflie
     motors: MotorOptions = field(default_factory=MotorOptions)
     battery: BatteryOptions = field(default_factory=BatteryOptions)
     aero: AeroOptions = field(default_factory=AeroOptions)

@@ -75,6 +75,16 @@ class World:
         self.rotor_height_offset = -self.rotor_height_offset
         self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
 
+    def set_vehicle_mass(self, mass_kg: float) -> None:
+        """Scale the vehicle's mass and inertia (e.g. the camera payload taken off)."""
+        base = self._id(mujoco.mjtObj.mjOBJ_BODY, "cf/base")
+        m = self.model
+        scale = mass_kg / float(m.body_subtreemass[self.vehicle_body])
+        m.body_mass[base] *= scale
+        m.body_inertia[base] *= scale
+        mujoco.mj_setConst(m, self.data)
+        self.vehicle_mass = float(m.body_subtreemass[self.vehicle_body])
+
     def _id(self, kind, name: str) -> int:
         i = mujoco.mj_name2id(self.model, kind, name)
         if i < 0:
