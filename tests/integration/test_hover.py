@@ -1,0 +1,59 @@
+"""Closed-loop flights that assert error bounds."""
+
+import numpy as np
+
+from nanoflie.flight import fly
+from nanoflie.outputs import compute_metrics
+from nanoflie.scenario import load_scenario
+
+SHORT = ["mission.takeoff.settle_s=6", "mission.segments=[{goal: [0, 0, 1], duration_s: 20, record: hover}]"]
+
+
+def test_thesis_controller_hovers_on_mocap():
+    m = compute_metrics(fly(load_scenario("hover_mocap", SHORT), seed=3))
+    assert m["stable"]
+    assert m["hover"]["rmse_cm"]["xyz"] < 11.0  # thesis: 7.0
+    assert m["hover"]["rmse_cm"]["z"] < 2.0  # thesis: 0.6
+    assert m["hover"]["max_cm"]["xyz"] < 35.0
+
+
+def test_predictive_controller_survives_100ms_lag():
+    sc = load_scenario("hover_mocap_lag100", SHORT + ["controller.kind=predictive"])
+    m = compute_metrics(fly(sc, seed=3))
+    assert m["stable"]
+    assert m["hover"]["rmse_cm"]["xyz"] < 25.0
+
+
+def test_battery_drains_and_hover_throttle_rises():
+    sc = load_scenario("hover_mocap", SHORT)
+    r = fly(sc, seed=0)
+    a = r.log.arrays()
+    hover = a["record"] == "hover"
+    thr = a["thrust_frac"][hover]
+    assert a["vbat"][-1] < a["vbat"][hover][0]
+    n = len(thr) // 4
+    assert np.mean(thr[-n:]) > np.mean(thr[:n])
+    assert 0.75 < np.mean(thr) < 0.92  # thesis fig. 7.2: ~90 % with the payload
+
+
+def test_watchdog_cuts_motors_when_setpoints_stop():
+    from nanoflie.flight import spawn_rngs
+    from nanoflie.messages import Setpoint
+    from nanoflie.sim.crazyflie import SimCrazyflie
+    from nanoflie.sim.world import World
+
+    sc = load_scenario("hover_mocap")
+    v = SimCrazyflie(World(sc.vehicle.model, sc.world, motor_time_constant_s=0.072), sc.vehicle, spawn_rngs(0))
+    v.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
+    v.step_until(0.4)
+    for _ in range(50):
+        v.send_setpoint(Setpoint(v.t, 0.0, 0.0, 0.0, 40000))
+        v.step_until(v.t + 0.01)
+    assert min(v.pwm) > 0
+    t_last = v.t
+    v.step_until(t_last + 0.45)
+    assert v.commander.watchdog_state == "active"
+    v.step_until(t_last + 0.6)
+    assert v.commander.watchdog_state == "levelled" and min(v.pwm) > 0
+    v.step_until(t_last + 2.1)
+    assert v.commander.watchdog_state == "shutdown" and max(v.pwm) == 0
