@@ -27,8 +27,14 @@ def _run(job: tuple[str, str, int]) -> dict:
     name, ctrl, seed = job
     sc = load_scenario(name, [f"controller.kind={ctrl}"])
     m = compute_metrics(fly(sc, seed=seed))
-    return {"scenario": name, "controller": ctrl, "seed": seed, "stable": m["stable"],
-            "failure": m.get("failure"), "hover": m.get("hover")}
+    return {
+        "scenario": name,
+        "controller": ctrl,
+        "seed": seed,
+        "stable": m["stable"],
+        "failure": m.get("failure"),
+        "hover": m.get("hover"),
+    }
 
 
 def main() -> None:
@@ -45,16 +51,23 @@ def main() -> None:
         for c in CONTROLLERS:
             rs = [r for r in runs if r["scenario"] == s and r["controller"] == c]
             xyz = [r["hover"]["rmse_cm"]["xyz"] for r in rs if r["hover"]]
-            row = {"scenario": s, "controller": c, "stable_fraction": float(np.mean([r["stable"] for r in rs])),
-                   "rmse_xyz_cm_mean": float(np.mean(xyz)) if xyz else None,
-                   "rmse_xyz_cm_std": float(np.std(xyz)) if xyz else None,
-                   "rmse_xyz_cm": xyz}
+            row = {
+                "scenario": s,
+                "controller": c,
+                "stable_fraction": float(np.mean([r["stable"] for r in rs])),
+                "rmse_xyz_cm_mean": float(np.mean(xyz)) if xyz else None,
+                "rmse_xyz_cm_std": float(np.std(xyz)) if xyz else None,
+                "rmse_xyz_cm": xyz,
+            }
             for ax in "xyz":
                 v = [r["hover"]["rmse_cm"][ax] for r in rs if r["hover"]]
                 row[f"rmse_{ax}_cm_mean"] = float(np.mean(v)) if v else None
             table.append(row)
-            print(f"{s:20s} {c:11s} stable {row['stable_fraction']:.1f} "
-                  f"xyz {row['rmse_xyz_cm_mean']:.1f} +/- {row['rmse_xyz_cm_std']:.1f} cm  {np.round(xyz, 1)}")
+            print(
+                f"{s:20s} {c:11s} stable {row['stable_fraction']:.1f} "
+                f"xyz {row['rmse_xyz_cm_mean']:.1f} +/- {row['rmse_xyz_cm_std']:.1f} cm  "
+                f"{np.round(xyz, 1)}"
+            )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"table": table, "runs": runs}, fh, indent=2)

@@ -28,7 +28,8 @@ def trial(gains: dict, axis: str, seed: int) -> dict:
     sets += [
         "mission.takeoff.settle_s=6",
         f"mission.segments=[{{goal: [0,0,1], duration_s: 2, record: steps}}, "
-        f"{{goal: {goal1}, duration_s: 8, record: steps}}, {{goal: [0,0,1], duration_s: 8, record: steps}}]",
+        f"{{goal: {goal1}, duration_s: 8, record: steps}}, "
+        "{goal: [0,0,1], duration_s: 8, record: steps}]",
     ]
     sc = load_scenario("hover_mocap", sets)
     m = compute_metrics(fly(sc, seed=seed))
@@ -40,13 +41,25 @@ def trial(gains: dict, axis: str, seed: int) -> dict:
     ok = m["stable"] and all(v is not None for v in rise + over + conv)
     step_cm = 100 * (XY_STEP if axis == "xy" else Z_STEP)
     oscillates = (not ok) or max(over) > 0.5 * step_cm
-    return {"ok": ok, "oscillates": oscillates, "rise": rise, "overshoot": over, "convergence": conv,
-            "steady": [w.get("steady_state_cm", {}).get(k) for k in kinds]}
+    return {
+        "ok": ok,
+        "oscillates": oscillates,
+        "rise": rise,
+        "overshoot": over,
+        "convergence": conv,
+        "steady": [w.get("steady_state_cm", {}).get(k) for k in kinds],
+    }
 
 
 def tune(seed: int) -> dict:
-    g = {"kp_xy_deg_m": 2.0, "kd_xy_deg_s_m": 0.0, "ki_xy_deg_ms": 0.0,
-         "kp_z_pwm_m": 4000.0, "kd_z_pwm_s_m": 0.0, "ki_z_pwm_ms": 0.0}
+    g = {
+        "kp_xy_deg_m": 2.0,
+        "kd_xy_deg_s_m": 0.0,
+        "ki_xy_deg_ms": 0.0,
+        "kp_z_pwm_m": 4000.0,
+        "kd_z_pwm_s_m": 0.0,
+        "ki_z_pwm_ms": 0.0,
+    }
     log = []
     # x/y: Kp up until it oscillates
     kp = 2.0
@@ -97,8 +110,11 @@ def main() -> None:
     args = p.parse_args()
     res = tune(args.seed)
     for t in res["trials"]:
-        print(f"{t['loop']:2s} {t['gain']:2s} {t['value']:>9} ok={t['ok']!s:5} osc={t['oscillates']!s:5} "
-              f"rise={t['rise']} over={t['overshoot']} conv={t['convergence']} ss={t['steady']}")
+        print(
+            f"{t['loop']:2s} {t['gain']:2s} {t['value']:>9} ok={t['ok']!s:5} "
+            f"osc={t['oscillates']!s:5} "
+            f"rise={t['rise']} over={t['overshoot']} conv={t['convergence']} ss={t['steady']}"
+        )
     print("controller:\n  thesis_pid:")
     for k, v in res["gains"].items():
         print(f"    {k}: {v}")

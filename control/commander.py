@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from nanoflie.control.firmware import AttitudeCommand
+
 from nanoflie.messages import Setpoint
 
 THRUST_MIN = 1000
@@ -35,7 +36,9 @@ class Commander:
         self._wire = (0.0, 0.0, 0.0, 0)
         self.watchdog_state = "inactive"  # inactive | active | levelled | shutdown
 
-    def receive_wire(self, t: float, roll: float, pitch_wire: float, yawrate: float, thrust: int) -> None:
+    def receive_wire(
+        self, t: float, roll: float, pitch_wire: float, yawrate: float, thrust: int
+    ) -> None:
         """A 3:0 packet as it arrives: ``pitch_wire`` is already negated by cflib."""
         if not all(map(_finite, (roll, pitch_wire, yawrate))):
             return  # the firmware would fly NaN; we drop the packet instead
@@ -47,7 +50,9 @@ class Commander:
 
     def receive(self, sp: Setpoint, t: float | None = None) -> None:
         """A setpoint in cflib's user convention (as ``commander.send_setpoint`` takes it)."""
-        self.receive_wire(sp.t if t is None else t, sp.roll_deg, -sp.pitch_deg, sp.yawrate_deg_s, sp.thrust)
+        self.receive_wire(
+            sp.t if t is None else t, sp.roll_deg, -sp.pitch_deg, sp.yawrate_deg_s, sp.thrust
+        )
 
     def command(self, t: float) -> AttitudeCommand:
         """The stabiliser's view of the current setpoint at time ``t``."""

@@ -17,7 +17,14 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 from nanoflie.control.mixer import SaturationMode, mix_x
-from nanoflie.control.pid import DerivativeMode, PidGains, PidState, pid_step, saturate_int16, wrap_deg
+from nanoflie.control.pid import (
+    DerivativeMode,
+    PidGains,
+    PidState,
+    pid_step,
+    saturate_int16,
+    wrap_deg,
+)
 
 ProfileName = Literal["cf1_2014", "cf2"]
 
@@ -82,7 +89,9 @@ def get_profile(name: str) -> FirmwareProfile:
     try:
         return PROFILES[name]
     except KeyError:
-        raise ValueError(f"unknown firmware profile {name!r}; allowed: {', '.join(PROFILES)}") from None
+        raise ValueError(
+            f"unknown firmware profile {name!r}; allowed: {', '.join(PROFILES)}"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -131,14 +140,14 @@ class AttitudeRateController:
         self.out_roll = self.out_pitch = self.out_yaw = 0.0
         self.yaw_desired = yaw_actual_deg
 
-    def attitude_update(
-        self, cmd: AttitudeCommand, roll: float, pitch: float, yaw: float
-    ) -> None:
+    def attitude_update(self, cmd: AttitudeCommand, roll: float, pitch: float, yaw: float) -> None:
         prof = self.profile
         dt = 1.0 / prof.attitude_hz
         d = prof.derivative
         self.roll_rate_desired = pid_step(self._att[0], cmd.roll_deg, roll, dt, prof.att_roll, d)
-        self.pitch_rate_desired = pid_step(self._att[1], cmd.pitch_deg, pitch, dt, prof.att_pitch, d)
+        self.pitch_rate_desired = pid_step(
+            self._att[1], cmd.pitch_deg, pitch, dt, prof.att_pitch, d
+        )
         if prof.yaw_mode == "rate":
             self.yaw_rate_desired = cmd.yawrate_deg_s
         else:

@@ -16,9 +16,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from nanoflie.control.pid import PidGains, PidState, pid_step, wrap_deg
 
 from nanoflie.config import bounded
-from nanoflie.control.pid import PidGains, PidState, pid_step, wrap_deg
 from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 
 
@@ -73,7 +73,11 @@ class ThesisPositionController:
 
     def update(self, pose: PoseEstimate, goal: Goal) -> Setpoint:
         o = self.options
-        if not pose.valid or not np.all(np.isfinite(pose.p_BinW)) or not np.all(np.isfinite(pose.q_WtoB_wxyz)):
+        if (
+            not pose.valid
+            or not np.all(np.isfinite(pose.p_BinW))
+            or not np.all(np.isfinite(pose.q_WtoB_wxyz))
+        ):
             return self._last  # hold: never act on a NaN pose
         dt = 0.0 if self._t_prev is None else pose.t - self._t_prev
         if dt <= 0.0 or dt > o.max_dt_s:

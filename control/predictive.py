@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from nanoflie.control.pid import wrap_deg
 
 from nanoflie.config import bounded
-from nanoflie.control.pid import wrap_deg
 from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 
 G = 9.80665
@@ -126,7 +126,7 @@ class PredictivePositionController:
         """Integrate (p, v, a, b) from t0 to t1 under the command history."""
         o = self.options
         times = [t0] + [ta for ta, _ in self._history if t0 < ta < t1] + [t1]
-        for ta, tb in zip(times[:-1], times[1:]):
+        for ta, tb in zip(times[:-1], times[1:], strict=True):
             dt = tb - ta
             if dt <= 0.0:
                 continue
@@ -140,7 +140,11 @@ class PredictivePositionController:
 
     def update(self, pose: PoseEstimate, goal: Goal) -> Setpoint:
         o = self.options
-        if not pose.valid or not np.all(np.isfinite(pose.p_BinW)) or not np.all(np.isfinite(pose.q_WtoB_wxyz)):
+        if (
+            not pose.valid
+            or not np.all(np.isfinite(pose.p_BinW))
+            or not np.all(np.isfinite(pose.q_WtoB_wxyz))
+        ):
             return self._last
         t_m = pose.t
         t_now = pose.t_receive if pose.t_receive is not None else pose.t
@@ -181,9 +185,15 @@ class PredictivePositionController:
         kx = self.k_xy
         self.terms = ControllerTerms(
             t_m,
-            p={a: float(-kk[0] * err[i]) for i, (a, kk) in enumerate((("x", kx), ("y", kx), ("z", self.k_z)))},
+            p={
+                a: float(-kk[0] * err[i])
+                for i, (a, kk) in enumerate((("x", kx), ("y", kx), ("z", self.k_z)))
+            },
             i={a: float(-x_pred[i, 3]) for i, a in enumerate("xyz")},
-            d={a: float(-kk[1] * x_pred[i, 1]) for i, (a, kk) in enumerate((("x", kx), ("y", kx), ("z", self.k_z)))},
+            d={
+                a: float(-kk[1] * x_pred[i, 1])
+                for i, (a, kk) in enumerate((("x", kx), ("y", kx), ("z", self.k_z)))
+            },
         )
         self._last = Setpoint(t_now, roll, pitch, yawrate, int(thrust))
         return self._last

@@ -11,7 +11,11 @@ import numpy as np
 
 
 def _machine() -> dict:
-    return {"cpu_count": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine()}
+    return {
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+    }
 
 
 def bench_physics(seconds: float = 20.0) -> dict:
@@ -26,7 +30,9 @@ def bench_physics(seconds: float = 20.0) -> dict:
 
     sc = load_scenario("hover_mocap")
     mo = sc.vehicle.motors
-    world = World(sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None)
+    world = World(
+        sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None
+    )
     vehicle = SimCrazyflie(world, sc.vehicle, spawn_rngs(0))
     thrust = int(sc.controller.thesis_pid.hover_thrust_pwm)
     vehicle.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
@@ -81,5 +87,8 @@ def run_benchmarks(which: str = "all", physics_seconds: float = 20.0) -> dict:
     if which in ("vislam", "all"):
         out["vislam"] = {"available": False, "reason": "the VI-SLAM is not in this version yet"}
     if which in ("env", "all"):
-        out["env"] = {"available": False, "reason": "the gym environments are not in this version yet"}
+        out["env"] = {
+            "available": False,
+            "reason": "the gym environments are not in this version yet",
+        }
     return out

@@ -25,35 +25,63 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="nanoflie", description="Simulation-first testbed for visual-inertial flight of a Crazyflie.")
+    p = _Parser(
+        prog="nanoflie",
+        description="Simulation-first testbed for visual-inertial flight of a Crazyflie.",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log the loaded options")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     f = sub.add_parser("fly", help="fly one scenario and write metrics, trajectories and figures")
     f.add_argument("scenario", help="a scenario name (see `nanoflie list`) or a YAML path")
     f.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
-    f.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario>-<seed>/)")
+    f.add_argument(
+        "--out", type=Path, default=None, help="output folder (default runs/<scenario>-<seed>/)"
+    )
     f.add_argument("--duration", type=float, default=None, help="stop after S seconds of sim time")
-    f.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="override a scenario value, e.g. --set pose_source.mocap.lag_s=0.05")
-    f.add_argument("--vehicle", default=None, metavar="URI",
-                   help="fly a real or served Crazyflie (radio://, udp://) instead of the in-process sim")
-    f.add_argument("--rerun", type=Path, default=None, metavar="FILE", help="save a rerun recording")
+    f.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override a scenario value, e.g. --set pose_source.mocap.lag_s=0.05",
+    )
+    f.add_argument(
+        "--vehicle",
+        default=None,
+        metavar="URI",
+        help="fly a real or served Crazyflie (radio://, udp://) instead of the in-process sim",
+    )
+    f.add_argument(
+        "--rerun", type=Path, default=None, metavar="FILE", help="save a rerun recording"
+    )
     f.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     f.add_argument("--quiet", action="store_true", help="no progress bar or table")
 
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
-    b.add_argument("which", nargs="?", default="all",
-                   choices=["physics", "camera", "kinect", "vislam", "env", "all"])
+    b.add_argument(
+        "which",
+        nargs="?",
+        default="all",
+        choices=["physics", "camera", "kinect", "vislam", "env", "all"],
+    )
     b.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the figures here")
-    b.add_argument("--seconds", type=float, default=20.0, help="sim seconds for the physics benchmark")
+    b.add_argument(
+        "--seconds", type=float, default=20.0, help="sim seconds for the physics benchmark"
+    )
 
     sub.add_parser("list", help="list the bundled scenarios")
 
+    s = sub.add_parser(
+        "serve",
+        help="serve a simulated Crazyflie over CRTP/UDP for cflib",
+        description="Serve SCENARIO's simulated Crazyflie on udp://HOST:PORT in real time "
+        "(options: --host 127.0.0.1 --port 19850 --mocap-port --duration --seed --set --fast).",
+    )
+    s.add_argument("args", nargs=argparse.REMAINDER, help="SCENARIO [--host H] [--port P] ...")
     for name, text in (
         ("sweep", "run a grid of scenario overrides x seeds"),
         ("regress", "compare short seeded runs with scenarios/baselines.json"),
-        ("serve", "serve a simulated Crazyflie over CRTP/UDP for cflib"),
         ("record", "record a EuRoC-layout dataset"),
         ("slam", "run the VI-SLAM offline on a EuRoC-layout folder"),
         ("report", "write an HTML report from run folders"),
@@ -67,12 +95,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s"
+    )
     try:
         if args.command == "fly":
             return cmd_fly(args)
         if args.command == "bench":
             return cmd_bench(args)
+        if args.command == "serve":
+            from nanoflie.sim.crtp.server import main_serve
+
+            return main_serve(args.args)
         if args.command == "list":
             from nanoflie.scenario import list_scenarios
 
@@ -103,7 +137,8 @@ def cmd_fly(args) -> int:
     sc = load_scenario(args.scenario, args.set)
     if args.vehicle is not None:
         raise ScenarioError(
-            "flying through --vehicle needs the hardware adapter, which this version does not have yet",
+            "flying through --vehicle needs the hardware adapter, "
+            "which this version does not have yet",
             key="--vehicle",
         )
     if args.rerun is not None:
@@ -122,12 +157,20 @@ def cmd_fly(args) -> int:
     else:
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                      TextColumn("{task.completed:.0f}/{task.total:.0f} s sim"), TimeRemainingColumn(),
-                      transient=True) as bar:
+        with Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed:.0f}/{task.total:.0f} s sim"),
+            TimeRemainingColumn(),
+            transient=True,
+        ) as bar:
             task = bar.add_task(f"flying {sc.name} (seed {seed})", total=total)
-            result = fly(sc, seed=seed, duration_s=args.duration,
-                         progress=lambda t, T: bar.update(task, completed=t, total=T))
+            result = fly(
+                sc,
+                seed=seed,
+                duration_s=args.duration,
+                progress=lambda t, T: bar.update(task, completed=t, total=T),
+            )
     metrics = write_outputs(result, out, with_figures=not args.no_figures)
     if not args.quiet:
         print_summary(metrics, out)

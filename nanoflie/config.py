@@ -52,7 +52,9 @@ def from_dict(cls: type[T], data: Any, *, file: str | None = None, key: str = ""
         return data
     if not isinstance(data, Mapping):
         raise ScenarioError(
-            f"expected a mapping for {cls.__name__}, got {type(data).__name__}", file=file, key=key or None
+            f"expected a mapping for {cls.__name__}, got {type(data).__name__}",
+            file=file,
+            key=key or None,
         )
     hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
@@ -103,18 +105,27 @@ def _convert(tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, 
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"expected a list, got {value!r}", file=file, key=key)
         if origin is tuple and args and args[-1] is not Ellipsis and len(args) != len(value):
-            raise ScenarioError(f"expected {len(args)} values, got {len(value)}", file=file, key=key)
-        item_types = args if (origin is tuple and args and args[-1] is not Ellipsis) else [args[0] if args else Any] * len(value)
+            raise ScenarioError(
+                f"expected {len(args)} values, got {len(value)}", file=file, key=key
+            )
+        item_types = (
+            args
+            if (origin is tuple and args and args[-1] is not Ellipsis)
+            else [args[0] if args else Any] * len(value)
+        )
         items = [
             _convert(it, v, meta, file=file, key=f"{key}[{i}]")
-            for i, (it, v) in enumerate(zip(item_types, value))
+            for i, (it, v) in enumerate(zip(item_types, value, strict=True))
         ]
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ScenarioError(f"expected a mapping, got {value!r}", file=file, key=key)
         vt = args[1] if args else Any
-        return {str(k): _convert(vt, v, meta, file=file, key=_join(key, str(k))) for k, v in value.items()}
+        return {
+            str(k): _convert(vt, v, meta, file=file, key=_join(key, str(k)))
+            for k, v in value.items()
+        }
     if tp is Any:
         return value
     if tp is bool:

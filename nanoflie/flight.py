@@ -16,22 +16,34 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nanoflie.control.position import ThesisPositionController
-from nanoflie.errors import ScenarioError
 from nanoflie.control.predictive import PredictivePositionController
-from nanoflie.messages import Battery as BatteryMsg, Goal, PoseEstimate, Setpoint
+from nanoflie.errors import ScenarioError
+from nanoflie.messages import Battery as BatteryMsg
+from nanoflie.messages import Goal, PoseEstimate, Setpoint
 from nanoflie.scenario import Scenario
 from nanoflie.sim.crazyflie import SimCrazyflie
 from nanoflie.sim.mocap import MocapSource
 from nanoflie.sim.world import World
 
-STREAMS = ("vehicle", "disturbance", "imu", "uplink", "downlink", "pose", "camera", "kinect", "baro", "estimator")
+STREAMS = (
+    "vehicle",
+    "disturbance",
+    "imu",
+    "uplink",
+    "downlink",
+    "pose",
+    "camera",
+    "kinect",
+    "baro",
+    "estimator",
+)
 LOG_DT = 0.01
 BARE_CF1_MASS_KG = 0.01846  # thesis Table 7.1: the Crazyflie without the camera payload
 
 
 def spawn_rngs(seed: int) -> dict[str, np.random.Generator]:
     seqs = np.random.SeedSequence(seed).spawn(len(STREAMS))
-    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, seqs)}
+    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, seqs, strict=True)}
 
 
 @dataclass
@@ -54,17 +66,29 @@ class Timeline:
         segs = [(t_active, t_ramp_end + to.settle_s, takeoff_p, 0.0, "none")]
         t = t_ramp_end + to.settle_s
         for s in sc.mission.segments:
-            segs.append((t, t + s.duration_s, np.array(s.goal, dtype=float), math.radians(s.yaw_deg), s.record))
+            segs.append(
+                (
+                    t,
+                    t + s.duration_s,
+                    np.array(s.goal, dtype=float),
+                    math.radians(s.yaw_deg),
+                    s.record,
+                )
+            )
             t += s.duration_s
         return cls(t_active, t_ramp_end, np.asarray(start_p, float), takeoff_p, segs, t)
 
     def goal(self, t: float) -> Goal:
         if t < self.t_ramp_end:
-            a = 0.0 if self.t_ramp_end <= self.t_active else (t - self.t_active) / (self.t_ramp_end - self.t_active)
+            a = (
+                0.0
+                if self.t_ramp_end <= self.t_active
+                else (t - self.t_active) / (self.t_ramp_end - self.t_active)
+            )
             a = min(1.0, max(0.0, a))
             z = self.start_p[2] + a * (self.takeoff_p[2] - self.start_p[2])
             return Goal(np.array([self.takeoff_p[0], self.takeoff_p[1], z]))
-        for t0, t1, g, yaw, _ in self.segments:
+        for _t0, t1, g, yaw, _ in self.segments:
             if t < t1:
                 return Goal(g, yaw)
         t0, t1, g, yaw, _ = self.segments[-1]
@@ -73,7 +97,7 @@ class Timeline:
     def previous_goal(self, t: float) -> np.ndarray:
         """The goal before the one active at ``t`` (the start of the current step)."""
         prev = self.takeoff_p
-        for t0, t1, g, _, _ in self.segments:
+        for _t0, t1, g, _, _ in self.segments:
             if t < t1:
                 return prev
             prev = g
@@ -148,10 +172,14 @@ def fly(
     seed = sc.seed if seed is None else seed
     rngs = spawn_rngs(seed)
     mo = sc.vehicle.motors
-    world = World(sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None)
+    world = World(
+        sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None
+    )
     if not sc.vehicle.payload:
         if sc.vehicle.model != "crazyflie1_camera":
-            raise ScenarioError("payload: false applies to crazyflie1_camera only", key="vehicle.payload")
+            raise ScenarioError(
+                "payload: false applies to crazyflie1_camera only", key="vehicle.payload"
+            )
         world.set_vehicle_mass(BARE_CF1_MASS_KG)
     vehicle = SimCrazyflie(world, sc.vehicle, rngs)
     timeline = Timeline.from_scenario(sc, np.array(sc.world.start_p, dtype=float))
@@ -170,7 +198,11 @@ def fly(
 
         from nanoflie.sim.mocap import MocapOptions
 
-        source = MocapSource(replace(MocapOptions(), lag_s=0.0, noise_std_m=0.0, noise_yaw_deg=0.0), rngs["pose"], truth)
+        source = MocapSource(
+            replace(MocapOptions(), lag_s=0.0, noise_std_m=0.0, noise_yaw_deg=0.0),
+            rngs["pose"],
+            truth,
+        )
     else:
         source = MocapSource(sc.pose_source.mocap, rngs["pose"], truth)
     log = FlightLog()
@@ -204,7 +236,9 @@ def fly(
         if t >= next_sp - 1e-9:
             next_sp += sp_period
             sp = setpoint if t >= timeline.t_active else Setpoint(t, 0.0, 0.0, 0.0, 0)
-            vehicle.send_setpoint(Setpoint(t, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust))
+            vehicle.send_setpoint(
+                Setpoint(t, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust)
+            )
         if t >= next_log - 1e-9:
             next_log += LOG_DT
             for msg in vehicle.telemetry():
@@ -220,7 +254,9 @@ def fly(
             log.thrust_frac.append(vehicle.thrust_fraction)
             log.vbat.append(vehicle.battery.vbat)
             if t > timeline.t_active + 0.5:
-                failure = _check(p, q, g, timeline.previous_goal(t), lo, hi, stab, t > timeline.t_ramp_end)
+                failure = _check(
+                    p, q, g, timeline.previous_goal(t), lo, hi, stab, t > timeline.t_ramp_end
+                )
                 if failure:
                     break
             if sc.mission.until_battery_empty and t > timeline.t_ramp_end + 5.0:

@@ -17,7 +17,7 @@ def step_events(result: FlightResult) -> list[StepEvent]:
     """Goal changes inside ``record: steps`` segments, each scored until the next change."""
     events = []
     segs = result.timeline.segments
-    for prev, seg in zip(segs[:-1], segs[1:]):
+    for prev, seg in zip(segs[:-1], segs[1:], strict=True):
         t0, t1, goal, _, rec = seg
         if rec != "steps":
             continue
@@ -72,7 +72,9 @@ def compute_metrics(result: FlightResult) -> dict:
     est_block: dict = {"name": result.estimator_name, "frames": len(est), "lost_frames": 0}
     if len(est) >= 3:
         e = ate(gt, est, align="none", max_dt=0.006)
-        est_block.update({"ate_rmse_cm": e["rmse_cm"], "ate_max_cm": e["max_cm"], "scale_error_pct": None})
+        est_block.update(
+            {"ate_rmse_cm": e["rmse_cm"], "ate_max_cm": e["max_cm"], "scale_error_pct": None}
+        )
     out["estimator"] = est_block
     out["realtime_factor"] = float(result.realtime_factor)
     if result.flight_time_s is not None:
@@ -121,18 +123,44 @@ def write_figures(result: FlightResult, out_dir: Path, metrics: dict) -> list[Pa
     p_est = np.array([e.p_BinW for e in est]) if est else None
     if "hover" in metrics:
         h = a["record"] == "hover"
-        paths.append(figures.plot_hover_3d(
-            out_dir / "hover_3d.png", a["p_gt"][h], a["p_ref"][h], title=name,
-            rmse_cm=metrics["hover"]["rmse_cm"]["xyz"]))
+        paths.append(
+            figures.plot_hover_3d(
+                out_dir / "hover_3d.png",
+                a["p_gt"][h],
+                a["p_ref"][h],
+                title=name,
+                rmse_cm=metrics["hover"]["rmse_cm"]["xyz"],
+            )
+        )
     if "waypoints" in metrics:
         goals = np.array([s[2] for s in result.timeline.segments])
-        paths.append(figures.plot_waypoints_3d(out_dir / "waypoints_3d.png", a["p_gt"][sel], goals, title=name))
-    paths.append(figures.plot_axes(
-        out_dir / "axes.png", a["t"][sel], a["p_gt"][sel], a["p_ref"][sel],
-        p_est=p_est, t_est=t_est, title=name))
+        paths.append(
+            figures.plot_waypoints_3d(
+                out_dir / "waypoints_3d.png", a["p_gt"][sel], goals, title=name
+            )
+        )
+    paths.append(
+        figures.plot_axes(
+            out_dir / "axes.png",
+            a["t"][sel],
+            a["p_gt"][sel],
+            a["p_ref"][sel],
+            p_est=p_est,
+            t_est=t_est,
+            title=name,
+        )
+    )
     if result.log.terms_t:
         t_terms = np.array(result.log.terms_t)
         terms = {ax: {k: np.array(v) for k, v in d.items()} for ax, d in result.log.terms.items()}
-        paths.append(figures.plot_controller_terms(out_dir / "controller_terms.png", t_terms, terms, title=name))
-    paths.append(figures.plot_battery(out_dir / "battery.png", a["t"], a["vbat"], a["thrust_frac"], title=name))
+        paths.append(
+            figures.plot_controller_terms(
+                out_dir / "controller_terms.png", t_terms, terms, title=name
+            )
+        )
+    paths.append(
+        figures.plot_battery(
+            out_dir / "battery.png", a["t"], a["vbat"], a["thrust_frac"], title=name
+        )
+    )
     return paths

@@ -83,7 +83,12 @@ class Scenario:
     @property
     def duration_s(self) -> float:
         t = self.mission.takeoff
-        return t.wait_calibration_s + t.ramp_s + t.settle_s + sum(s.duration_s for s in self.mission.segments)
+        return (
+            t.wait_calibration_s
+            + t.ramp_s
+            + t.settle_s
+            + sum(s.duration_s for s in self.mission.segments)
+        )
 
 
 def scenario_dir() -> Path:

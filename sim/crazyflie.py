@@ -20,17 +20,23 @@ from typing import Literal
 
 import mujoco
 import numpy as np
-
-from nanoflie.config import bounded
 from nanoflie.control.commander import Commander, CommanderOptions
 from nanoflie.control.firmware import AttitudeRateController, get_profile
-from nanoflie.estimation.mahony import GyroBiasCalibrator, GyroBiasOptions, MahonyFilter, MahonyOptions
-from nanoflie.messages import Attitude, Baro, Battery as BatteryMsg, ImuSample, MotorOutput, Setpoint
+from nanoflie.estimation.mahony import (
+    GyroBiasCalibrator,
+    GyroBiasOptions,
+    MahonyFilter,
+    MahonyOptions,
+)
 from nanoflie.sim.aero import AeroOptions, Disturbance, DisturbanceOptions, ground_effect_gain
 from nanoflie.sim.link import DelayLine, LinkOptions
 from nanoflie.sim.power import Battery, BatteryOptions, MotorOptions
 from nanoflie.sim.sensors.imu import ImuNoise, ImuOptions
 from nanoflie.sim.world import World
+
+from nanoflie.config import bounded
+from nanoflie.messages import Attitude, Baro, ImuSample, MotorOutput, Setpoint
+from nanoflie.messages import Battery as BatteryMsg
 
 G = 9.80665
 RAD = 180.0 / math.pi
@@ -106,7 +112,9 @@ class SimCrazyflie:
         self.calibrator = GyroBiasCalibrator(options.gyro_bias)
         self.imu = ImuNoise(options.imu, rngs["imu"], profile.rate_hz)
         self.battery = Battery(options.battery, options.camera_powered)
-        self.disturbance = Disturbance(options.disturbance, rngs["disturbance"], self.dt * self._aero_div)
+        self.disturbance = Disturbance(
+            options.disturbance, rngs["disturbance"], self.dt * self._aero_div
+        )
         self.uplink: DelayLine[Setpoint] = DelayLine(options.link, rngs["uplink"])
         self.downlink: DelayLine[object] = DelayLine(options.link, rngs["downlink"])
         mo = options.motors
@@ -122,7 +130,11 @@ class SimCrazyflie:
         if ids != list(range(ids[0], ids[0] + 4)):
             raise RuntimeError("thrust actuators must be consecutive")
         self._ctrl_slice = slice(ids[0], ids[0] + 4)
-        self._act_slice = slice(int(m.actuator_actadr[ids[0]]), int(m.actuator_actadr[ids[0]]) + 4) if m.na else None
+        self._act_slice = (
+            slice(int(m.actuator_actadr[ids[0]]), int(m.actuator_actadr[ids[0]]) + 4)
+            if m.na
+            else None
+        )
         self.rotor_thrust = [0.0, 0.0, 0.0, 0.0]
         self.pwm = (0, 0, 0, 0)
         self._gyro_adr = world.gyro_adr
@@ -136,8 +148,12 @@ class SimCrazyflie:
         self.thrust_cmd = 0.0
         self._telemetry_due = {}
         tel = options.telemetry
-        for name, hz in (("attitude", tel.attitude_hz), ("imu", tel.imu_hz), ("baro", tel.baro_hz),
-                         ("battery", tel.battery_hz)):
+        for name, hz in (
+            ("attitude", tel.attitude_hz),
+            ("imu", tel.imu_hz),
+            ("baro", tel.baro_hz),
+            ("battery", tel.battery_hz),
+        ):
             if hz > 0:
                 self._telemetry_due[name] = (0.0, 1.0 / hz)
         self.downlink_bytes_s = self._downlink_load()
@@ -297,7 +313,11 @@ class SimCrazyflie:
             fy = -ao.drag_k_xy * omega_sum * by
             fz = -ao.drag_k_z * omega_sum * bz
         # back to world, plus linear airframe drag against the air-relative velocity
-        c = self.options.disturbance.body_drag_n_per_m_s if self.options.disturbance.enabled else 0.0
+        c = (
+            self.options.disturbance.body_drag_n_per_m_s
+            if self.options.disturbance.enabled
+            else 0.0
+        )
         xf = d.xfrc_applied[self._body]
         xf[0] = R[0] * fx + R[1] * fy + R[2] * fz - c * rx
         xf[1] = R[3] * fx + R[4] * fy + R[5] * fz - c * ry

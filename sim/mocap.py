@@ -27,8 +27,12 @@ class MocapSource:
 
     name = "mocap"
 
-    def __init__(self, opts: MocapOptions, rng: np.random.Generator,
-                 truth: Callable[[], tuple[float, np.ndarray, np.ndarray]]):
+    def __init__(
+        self,
+        opts: MocapOptions,
+        rng: np.random.Generator,
+        truth: Callable[[], tuple[float, np.ndarray, np.ndarray]],
+    ):
         self.opts = opts
         self.rng = rng
         self._truth = truth
@@ -50,7 +54,9 @@ class MocapSource:
         noise = self.rng.standard_normal(4)
         p_meas = p + o.noise_std_m * noise[:3]
         q_meas = _yaw_perturb(q, np.deg2rad(o.noise_yaw_deg) * noise[3])
-        lag = o.lag_s + (o.lag_jitter_s * abs(self.rng.standard_normal()) if o.lag_jitter_s else 0.0)
+        lag = o.lag_s + (
+            o.lag_jitter_s * abs(self.rng.standard_normal()) if o.lag_jitter_s else 0.0
+        )
         self._queue.append(PoseEstimate(t, p_meas, q_meas, "mocap", True, t + lag))
 
     def next_arrival_t(self) -> float:

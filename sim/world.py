@@ -60,7 +60,9 @@ class World:
         jnt = m.body_jntadr[self.vehicle_body]
         self.qpos_adr = int(m.jnt_qposadr[jnt])
         self.qvel_adr = int(m.jnt_dofadr[jnt])
-        self.thrust_actuators = [self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"cf/thrust{i}") for i in range(1, 5)]
+        self.thrust_actuators = [
+            self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"cf/thrust{i}") for i in range(1, 5)
+        ]
         gyro = self._id(mujoco.mjtObj.mjOBJ_SENSOR, "cf/gyro")
         acc = self._id(mujoco.mjtObj.mjOBJ_SENSOR, "cf/accel")
         self.gyro_adr = int(m.sensor_adr[gyro])

@@ -71,6 +71,10 @@ class ImuNoise:
         vr = thrust_ratio if thrust_ratio > 0.0 else 0.0
         sg = math.hypot(self.gyro_sigma, self._vib_gyro * vr)
         sa = math.hypot(self.acc_sigma, self._vib_acc * vr)
-        g_out = [gyro[0] + gb[0] + sg * n[0], gyro[1] + gb[1] + sg * n[1], gyro[2] + gb[2] + sg * n[2]]
+        g_out = [
+            gyro[0] + gb[0] + sg * n[0],
+            gyro[1] + gb[1] + sg * n[1],
+            gyro[2] + gb[2] + sg * n[2],
+        ]
         a_out = [acc[0] + ab[0] + sa * n[3], acc[1] + ab[1] + sa * n[4], acc[2] + ab[2] + sa * n[5]]
         return g_out, a_out

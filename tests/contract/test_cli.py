@@ -10,7 +10,9 @@ from nanoflie.cli import main
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "nanoflie.cli", *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "nanoflie.cli", *args], capture_output=True, text=True, timeout=300
+    )
 
 
 def test_help_exits_zero():
@@ -28,7 +30,9 @@ def test_unknown_scenario_exits_2_naming_it(capsys):
 
 def test_malformed_scenario_file_names_file_and_key(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("name: bad\nvehicle: {firmware: cf9}\nmission: {segments: [{goal: [0, 0, 1]}]}\n")
+    bad.write_text(
+        "name: bad\nvehicle: {firmware: cf9}\nmission: {segments: [{goal: [0, 0, 1]}]}\n"
+    )
     assert main(["fly", str(bad), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "bad.yaml" in err and "vehicle.firmware" in err and "cf1_2014" in err
@@ -49,7 +53,21 @@ def test_fly_writes_outputs_and_is_deterministic(tmp_path):
     outs = []
     for name in ("a", "b"):
         out = tmp_path / name
-        assert main(["fly", "hover_mocap", "--duration", "14", "--out", str(out), "--quiet", "--no-figures"]) == 0
+        assert (
+            main(
+                [
+                    "fly",
+                    "hover_mocap",
+                    "--duration",
+                    "14",
+                    "--out",
+                    str(out),
+                    "--quiet",
+                    "--no-figures",
+                ]
+            )
+            == 0
+        )
         m = json.loads((out / "metrics.json").read_text())
         m.pop("realtime_factor")
         outs.append(m)
@@ -59,12 +77,28 @@ def test_fly_writes_outputs_and_is_deterministic(tmp_path):
     assert outs[0] == outs[1]
     assert outs[0]["stable"] and outs[0]["hover"]["rmse_cm"]["xyz"] > 0
     out = tmp_path / "c"
-    assert main(["fly", "hover_mocap", "--duration", "14", "--seed", "1", "--out", str(out), "--quiet", "--no-figures"]) == 0
+    assert (
+        main(
+            [
+                "fly",
+                "hover_mocap",
+                "--duration",
+                "14",
+                "--seed",
+                "1",
+                "--out",
+                str(out),
+                "--quiet",
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     other = json.loads((out / "metrics.json").read_text())
     assert other["hover"]["rmse_cm"] != outs[0]["hover"]["rmse_cm"]
 
 
-@pytest.mark.parametrize("cmd", ["sweep", "serve"])
+@pytest.mark.parametrize("cmd", ["sweep", "regress"])
 def test_unavailable_commands_say_so(cmd, capsys):
     assert main([cmd]) == 1
     assert "not available" in capsys.readouterr().err

@@ -6,7 +6,10 @@ from nanoflie.flight import fly
 from nanoflie.outputs import compute_metrics
 from nanoflie.scenario import load_scenario
 
-SHORT = ["mission.takeoff.settle_s=6", "mission.segments=[{goal: [0, 0, 1], duration_s: 20, record: hover}]"]
+SHORT = [
+    "mission.takeoff.settle_s=6",
+    "mission.segments=[{goal: [0, 0, 1], duration_s: 20, record: hover}]",
+]
 
 
 def test_thesis_controller_hovers_on_mocap():
@@ -37,13 +40,16 @@ def test_battery_drains_and_hover_throttle_rises():
 
 
 def test_watchdog_cuts_motors_when_setpoints_stop():
-    from nanoflie.flight import spawn_rngs
-    from nanoflie.messages import Setpoint
     from nanoflie.sim.crazyflie import SimCrazyflie
     from nanoflie.sim.world import World
 
+    from nanoflie.flight import spawn_rngs
+    from nanoflie.messages import Setpoint
+
     sc = load_scenario("hover_mocap")
-    v = SimCrazyflie(World(sc.vehicle.model, sc.world, motor_time_constant_s=0.072), sc.vehicle, spawn_rngs(0))
+    v = SimCrazyflie(
+        World(sc.vehicle.model, sc.world, motor_time_constant_s=0.072), sc.vehicle, spawn_rngs(0)
+    )
     v.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
     v.step_until(0.4)
     for _ in range(50):

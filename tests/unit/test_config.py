@@ -40,6 +40,8 @@ def test_every_bundled_scenario_loads():
     from nanoflie.scenario import list_scenarios
 
     names = list_scenarios()
-    assert {"hover_mocap", "hover_mocap_lag75", "hover_mocap_lag100", "waypoints_mocap"} <= set(names)
+    assert {"hover_mocap", "hover_mocap_lag75", "hover_mocap_lag100", "waypoints_mocap"} <= set(
+        names
+    )
     for name in names:
         assert load_scenario(name).name == name

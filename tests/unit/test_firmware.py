@@ -5,11 +5,11 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
 from nanoflie.control.commander import Commander
 from nanoflie.control.firmware import CF1_2014, CF2, AttitudeCommand, AttitudeRateController
 from nanoflie.control.mixer import mix_x
 from nanoflie.control.pid import PidGains, PidState, pid_step, saturate_int16, wrap_deg
+
 from nanoflie.messages import Setpoint
 
 
@@ -64,8 +64,12 @@ def test_rate_outputs_saturate_to_int16():
 
 def test_mixer_known_answer_and_signs():
     # m1 = T - r + p + y, m2 = T - r - p - y, m3 = T + r - p + y, m4 = T + r + p - y (r, p halved)
-    assert mix_x(30000, 2000, 1000, 300) == (30000 - 1000 + 500 + 300, 30000 - 1000 - 500 - 300,
-                                             30000 + 1000 - 500 + 300, 30000 + 1000 + 500 - 300)
+    assert mix_x(30000, 2000, 1000, 300) == (
+        30000 - 1000 + 500 + 300,
+        30000 - 1000 - 500 - 300,
+        30000 + 1000 - 500 + 300,
+        30000 + 1000 + 500 - 300,
+    )
     m1, m2, m3, m4 = mix_x(30000, 1000, 0, 0)  # +roll: right motors (M1, M2) slower
     assert m1 < m4 and m2 < m3
 

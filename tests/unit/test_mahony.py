@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-
 from nanoflie.estimation.mahony import GyroBiasCalibrator, MahonyFilter
 
 
