@@ -1,0 +1,115 @@
+"""Env steps per second: ``nanoflie/Hover-v0``, ideal-state observations, setpoint actions.
+
+``bench_env(seconds)`` measures the whole env step (action mapping, radio, physics and firmware
+for one control period, observation, reward) at the default 50 Hz control rate, with the hover
+action plus small noise so the vehicle stays airborne, and resets whenever an episode ends.
+``vehicle_only_steps_per_s`` feeds the same setpoint stream straight into ``SimCrazyflie``
+(no env code, no resets), so the difference is what the env itself costs.
+With ``profile=True`` it also returns where the time goes (cProfile, by own time).
+"""
+
+from __future__ import annotations
+
+import cProfile
+import io
+import pstats
+import time
+
+import numpy as np
+
+
+def _run(env, seconds: float, rng: np.random.Generator) -> tuple[int, int, float]:
+    env.reset(seed=0)
+    hover = env.hover_action
+    noise = (0.02 * rng.standard_normal((4096, 4))).astype(np.float32)
+    steps = resets = 0
+    wall0 = time.perf_counter()
+    deadline = wall0 + seconds
+    while True:
+        for _ in range(100):
+            _, _, term, trunc, _ = env.step(hover + noise[steps % 4096])
+            steps += 1
+            if term or trunc:
+                env.reset()
+                resets += 1
+        if time.perf_counter() >= deadline:
+            break
+    return steps, resets, time.perf_counter() - wall0
+
+
+def _run_vehicle_only(env, seconds: float) -> tuple[int, float]:
+    """The same setpoint stream straight into SimCrazyflie (no env code): the floor."""
+    from nanoflie.envs.actions import setpoint_from_action
+
+    lim = env.options.actions
+    dt = env.control_dt
+    steps = 0
+    wall = 0.0
+    seed = 0
+    while wall < seconds:  # 100-step chunks from fresh airborne starts (resets not timed)
+        env.reset(seed=seed)
+        seed += 1
+        veh = env.vehicle
+        a = env.hover_action.tolist()
+        w0 = time.perf_counter()
+        for k in range(1, 101):
+            veh.send_setpoint(setpoint_from_action(veh.t, a, lim))
+            veh.step_until(k * dt)
+        wall += time.perf_counter() - w0
+        steps += 100
+    return steps, wall
+
+
+def _profile_table(prof: cProfile.Profile, top: int) -> list[dict]:
+    st = pstats.Stats(prof, stream=io.StringIO())
+    total = sum(v[2] for v in st.stats.values())
+    rows = []
+    for (file, line, name), (_, ncalls, tottime, cumtime, _) in st.stats.items():
+        rows.append({"function": f"{file.split('/work/main/')[-1]}:{line}({name})",
+                     "calls": ncalls, "own_s": tottime, "own_pct": 100.0 * tottime / total,
+                     "cum_s": cumtime})
+    rows.sort(key=lambda r: -r["own_s"])
+    return rows[:top]
+
+
+def bench_env(seconds: float = 10.0, profile: bool = False, top: int = 20) -> dict:
+    from nanoflie.envs.hover import HoverEnv
+
+    env = HoverEnv(action_level="setpoint", observation_source="ideal")
+    env.reset(seed=0)  # builds the world outside the timing
+    rng = np.random.default_rng(0)
+    steps, resets, wall = _run(env, seconds, rng)
+    sim_s = steps * env.control_dt
+    out = {
+        "env": "nanoflie/Hover-v0",
+        "action_level": "setpoint",
+        "observation_source": "ideal",
+        "control_hz": env.options.control_hz,
+        "physics_dt_s": env.options.physics_dt,
+        "steps": steps,
+        "resets": resets,
+        "wall_s": wall,
+        "steps_per_s": steps / wall,
+        "realtime_factor": sim_s / wall,
+        "us_per_step": 1e6 * wall / steps,
+        "target_steps_per_s": 3300,
+    }
+    v_steps, v_wall = _run_vehicle_only(env, min(seconds, 5.0))
+    out["vehicle_only_steps_per_s"] = v_steps / v_wall
+    out["env_overhead_us_per_step"] = out["us_per_step"] - 1e6 * v_wall / v_steps
+    if profile:
+        prof = cProfile.Profile()
+        prof.enable()
+        _run(env, min(seconds, 5.0), rng)
+        prof.disable()
+        out["profile_top_own_time"] = _profile_table(prof, top)
+    env.close()
+    return out
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    secs = float(sys.argv[1]) if len(sys.argv) > 1 else 10.0
+    print(json.dumps(bench_env(secs, profile="--profile" in sys.argv), indent=1))

@@ -1,0 +1,153 @@
+"""Train a PPO hover policy on ``nanoflie/Hover-v0`` (ideal-state observations) within a
+wall-clock budget, then evaluate its hover RMSE and save a learning curve.
+
+Needs the ``rl`` extra (stable-baselines3) and a CPU build of torch:
+
+    .venv/bin/pip install torch==2.13.0 'stable-baselines3>=2.2'
+    nice -n 15 .venv/bin/python examples/train_ppo.py --budget-min 15 --out runs/ppo_hover
+
+Writes ``policy.zip``, ``vecnormalize.pkl``, ``learning_curve.png`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import nanoflie.envs  # noqa: F401  (registers the envs)
+from nanoflie.metrics import hover_metrics
+
+# Thrust mapped to 42000..60000 PWM so that a = 0 is near hover (about 51,000 here): the
+# default 0..60000 puts hover at a = 0.7, which makes early exploration fall out of the sky.
+TRAIN_CONFIG = {
+    "episode_s": 5.0,
+    "actions": {"thrust_min_pwm": 42000.0, "thrust_max_pwm": 60000.0},
+    "start": {"box_half_m": [0.3, 0.3, 0.3], "max_speed_m_s": 0.2},
+}
+
+
+def make_env(config: dict, seed: int):
+    from stable_baselines3.common.monitor import Monitor
+
+    def _make():
+        env = gym.make("nanoflie/Hover-v0", action_level="setpoint",
+                       observation_source="ideal", config=config)
+        env = Monitor(env)
+        env.reset(seed=seed)
+        return env
+
+    return _make
+
+
+def evaluate(model, vecnorm, episodes: int, episode_s: float, settle_s: float) -> dict:
+    """Deterministic policy; RMSE of the true position after ``settle_s`` of each episode."""
+    config = {**TRAIN_CONFIG, "episode_s": episode_s}
+    env = gym.make("nanoflie/Hover-v0", action_level="setpoint", observation_source="ideal",
+                   config=config)
+    errs, crashes = [], 0
+    for ep in range(episodes):
+        obs, info = env.reset(seed=10_000 + ep)
+        p, ref = [], []
+        while True:
+            o = vecnorm.normalize_obs(obs[None, :])
+            action, _ = model.predict(o, deterministic=True)
+            obs, _, term, trunc, info = env.step(action[0])
+            if info["t"] > settle_s:
+                p.append(info["p_BinW"])
+                ref.append(env.unwrapped.goal.p_BinW)
+            if term or trunc:
+                crashes += int(term)
+                break
+        if p:
+            errs.append(hover_metrics(np.asarray(ref), np.asarray(p))["rmse_cm"])
+    keys = ("x", "y", "z", "xyz")
+    mean = {k: float(np.mean([e[k] for e in errs])) for k in keys} if errs else None
+    return {"episodes": episodes, "crashes": crashes, "episode_s": episode_s,
+            "settle_s": settle_s, "rmse_cm_mean": mean}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget-min", type=float, default=15.0, help="training wall-clock budget")
+    ap.add_argument("--out", default="runs/ppo_hover")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-episodes", type=int, default=5)
+    args = ap.parse_args(argv)
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    class Budget(BaseCallback):
+        """Stops at the budget; records (timesteps, wall, mean episode return, length)."""
+
+        def __init__(self, budget_s: float):
+            super().__init__()
+            self.budget_s = budget_s
+            self.t0 = time.perf_counter()
+            self.curve: list[tuple[int, float, float, float]] = []
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", []):
+                ep = info.get("episode")
+                if ep is not None:
+                    self.curve.append((self.num_timesteps, time.perf_counter() - self.t0,
+                                       float(ep["r"]), float(ep["l"])))
+            return time.perf_counter() - self.t0 < self.budget_s
+
+    venv = VecNormalize(DummyVecEnv([make_env(TRAIN_CONFIG, args.seed)]), norm_obs=True,
+                        norm_reward=False, clip_obs=10.0)
+    model = PPO("MlpPolicy", venv, seed=args.seed, n_steps=2048, batch_size=128, n_epochs=10,
+                learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2,
+                ent_coef=0.0, policy_kwargs={"net_arch": [64, 64]}, verbose=0)
+    budget = Budget(60.0 * args.budget_min)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=10**9, callback=budget)
+    train_s = time.perf_counter() - t0
+    model.save(out / "policy.zip")
+    venv.save(str(out / "vecnormalize.pkl"))
+    venv.training = False
+
+    result = evaluate(model, venv, args.eval_episodes, episode_s=20.0, settle_s=5.0)
+    curve = np.array(budget.curve) if budget.curve else np.zeros((0, 4))
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    if len(curve):
+        k = max(1, len(curve) // 50)
+        smooth = np.convolve(curve[:, 2], np.ones(k) / k, mode="valid")
+        ax[0].plot(curve[:, 0], curve[:, 2], ".", alpha=0.2, label="episode return")
+        ax[0].plot(curve[k - 1 :, 0], smooth, label=f"mean of {k}")
+        ax[1].plot(curve[:, 0], curve[:, 3] * 0.02, ".", alpha=0.3)
+    ax[0].set(xlabel="env steps", ylabel="return", title="PPO on nanoflie/Hover-v0")
+    ax[0].legend()
+    ax[1].set(xlabel="env steps", ylabel="episode length (s)", title="time to crash or limit")
+    fig.tight_layout()
+    fig.savefig(out / "learning_curve.png", dpi=100)
+    summary = {
+        "timesteps": int(model.num_timesteps),
+        "train_wall_s": train_s,
+        "train_steps_per_s": model.num_timesteps / train_s,
+        "episodes": len(curve),
+        "final_mean_return_last20": float(np.mean(curve[-20:, 2])) if len(curve) else None,
+        "evaluation": result,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
