@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -65,8 +67,14 @@ def bench_physics(seconds: float = 20.0) -> dict:
 
 
 def _optional(module: str, func: str, **kwargs) -> dict:
+    """Run ``benchmarks/<file>.py:func`` from the source tree (benchmarks are not installed)."""
+    path = Path(__file__).resolve().parents[1] / (module.replace(".", "/") + ".py")
     try:
-        mod = importlib.import_module(module)
+        if not path.exists():
+            raise ImportError(f"{path} not found (benchmarks run from a source checkout)")
+        spec = importlib.util.spec_from_file_location(module.replace(".", "_"), path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
     except ImportError as exc:
         return {"available": False, "reason": str(exc)}
     fn = getattr(mod, func, None)
@@ -87,8 +95,5 @@ def run_benchmarks(which: str = "all", physics_seconds: float = 20.0) -> dict:
     if which in ("vislam", "all"):
         out["vislam"] = {"available": False, "reason": "the VI-SLAM is not in this version yet"}
     if which in ("env", "all"):
-        out["env"] = {
-            "available": False,
-            "reason": "the gym environments are not in this version yet",
-        }
+        out["env"] = _optional("benchmarks.bench_env", "bench_env")
     return out
