@@ -7,6 +7,7 @@ internal error.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
 import sys
@@ -22,6 +23,18 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse's own errors exit 2 with our prefix
         self.print_usage(sys.stderr)
         self.exit(2, f"nanoflie: error: {message}\n")
+
+
+# Subcommands that live in their own modules. Each module is cheap to import and defines
+# ``add_arguments(parser)`` and ``run(args) -> int``; a missing module reads "not available".
+COMMAND_MODULES: dict[str, tuple[str, str]] = {
+    "sweep": ("nanoflie.sweep", "run a grid of scenario overrides x seeds"),
+    "regress": ("nanoflie.regress", "compare short seeded runs with scenarios/baselines.json"),
+    "record": ("nanoflie.record", "record a EuRoC-layout dataset from a simulated flight"),
+    "slam": ("nanoflie.estimation.vislam.offline", "run the VI-SLAM on a EuRoC-layout folder"),
+    "report": ("nanoflie.report", "write an HTML report from run folders"),
+    "snapshot": ("nanoflie.snapshot", "write PNGs of the simulated sensors"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,8 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="fly a real or served Crazyflie (radio://, udp://) instead of the in-process sim",
     )
     f.add_argument(
-        "--rerun", type=Path, default=None, metavar="FILE", help="save a rerun recording"
+        "--rerun", type=Path, default=None, metavar="FILE", help="save a rerun recording (.rrd)"
     )
+    f.add_argument("--rerun-spawn", action="store_true", help="stream to a live rerun viewer")
     f.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     f.add_argument("--quiet", action="store_true", help="no progress bar or table")
 
@@ -79,16 +93,18 @@ def build_parser() -> argparse.ArgumentParser:
         "(options: --host 127.0.0.1 --port 19850 --mocap-port --duration --seed --set --fast).",
     )
     s.add_argument("args", nargs=argparse.REMAINDER, help="SCENARIO [--host H] [--port P] ...")
-    for name, text in (
-        ("sweep", "run a grid of scenario overrides x seeds"),
-        ("regress", "compare short seeded runs with scenarios/baselines.json"),
-        ("record", "record a EuRoC-layout dataset"),
-        ("slam", "run the VI-SLAM offline on a EuRoC-layout folder"),
-        ("report", "write an HTML report from run folders"),
-        ("snapshot", "write PNGs of the simulated sensors"),
-    ):
-        s = sub.add_parser(name, help=f"{text} (not available yet)")
-        s.add_argument("args", nargs="*")
+    for name, (module, text) in COMMAND_MODULES.items():
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name is None or not module.startswith(exc.name):
+                raise  # the module is there but one of its own imports is missing
+            s = sub.add_parser(name, help=f"{text} (not available in this version)")
+            s.add_argument("args", nargs="*")
+            continue
+        s = sub.add_parser(name, help=text, description=(mod.__doc__ or text).strip())
+        mod.add_arguments(s)
+        s.set_defaults(_run=mod.run)
     return p
 
 
@@ -113,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
             for name in list_scenarios():
                 print(name)
             return 0
+        run = getattr(args, "_run", None)
+        if run is not None:
+            return int(run(args))
         print(f"nanoflie {args.command}: not available in this version yet", file=sys.stderr)
         return 1
     except ScenarioError as exc:
@@ -135,14 +154,6 @@ def cmd_fly(args) -> int:
     from nanoflie.scenario import load_scenario
 
     sc = load_scenario(args.scenario, args.set)
-    if args.vehicle is not None:
-        raise ScenarioError(
-            "flying through --vehicle needs the hardware adapter, "
-            "which this version does not have yet",
-            key="--vehicle",
-        )
-    if args.rerun is not None:
-        raise ScenarioError("rerun recording is not available in this version yet", key="--rerun")
     if args.duration is not None and args.duration <= 0:
         raise ScenarioError(f"--duration must be positive, got {args.duration}", key="--duration")
     seed = sc.seed if args.seed is None else args.seed
@@ -152,8 +163,17 @@ def cmd_fly(args) -> int:
         log.info("scenario options: %s", json.dumps(to_dict(sc)))
     out = args.out or Path("runs") / f"{sc.name}-{seed}"
     total = sc.duration_s if args.duration is None else min(args.duration, sc.duration_s)
+    observers = []
+    if args.rerun is not None or args.rerun_spawn:
+        rerun_observer = _optional_feature("nanoflie.viz", "rerun_observer", "--rerun")
+        observers.append(rerun_observer(sc, seed, path=args.rerun, spawn=args.rerun_spawn))
+    if args.vehicle is not None:
+        fly_vehicle = _optional_feature("nanoflie.hil", "fly_vehicle", "--vehicle")
+        def fly(sc, seed, duration_s, progress=None, observers=()):  # noqa: F811
+            return fly_vehicle(sc, args.vehicle, seed, duration_s, progress, observers)
+
     if args.quiet or total < 3.0:
-        result = fly(sc, seed=seed, duration_s=args.duration)
+        result = fly(sc, seed=seed, duration_s=args.duration, observers=observers)
     else:
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -170,11 +190,19 @@ def cmd_fly(args) -> int:
                 seed=seed,
                 duration_s=args.duration,
                 progress=lambda t, T: bar.update(task, completed=t, total=T),
+                observers=observers,
             )
     metrics = write_outputs(result, out, with_figures=not args.no_figures)
     if not args.quiet:
         print_summary(metrics, out)
     return 0
+
+
+def _optional_feature(module: str, attr: str, flag: str):
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ModuleNotFoundError, AttributeError) as exc:
+        raise ScenarioError(f"{flag} is not available in this version ({exc})", key=flag) from exc
 
 
 def print_summary(m: dict, out: Path) -> None:

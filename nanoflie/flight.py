@@ -18,12 +18,11 @@ import numpy as np
 from nanoflie.control.position import ThesisPositionController
 from nanoflie.control.predictive import PredictivePositionController
 from nanoflie.errors import ScenarioError
-from nanoflie.messages import Battery as BatteryMsg
 from nanoflie.messages import Goal, PoseEstimate, Setpoint
 from nanoflie.scenario import Scenario
 from nanoflie.sim.crazyflie import SimCrazyflie
-from nanoflie.sim.mocap import MocapSource
 from nanoflie.sim.world import World
+from nanoflie.sources import FlightContext, FlightObserver, source_factory
 
 STREAMS = (
     "vehicle",
@@ -149,6 +148,7 @@ class FlightResult:
     flight_time_s: float | None
     estimator_name: str
     vehicle: SimCrazyflie
+    source_diagnostics: dict = field(default_factory=dict)
 
     @property
     def realtime_factor(self) -> float:
@@ -162,18 +162,27 @@ def make_controller(sc: Scenario):
     return ThesisPositionController(c.thesis_pid)
 
 
-def fly(
-    sc: Scenario,
-    seed: int | None = None,
-    duration_s: float | None = None,
-    progress: Callable[[float, float], None] | None = None,
-) -> FlightResult:
-    """Fly ``sc`` in simulation and return the log (no files written)."""
-    seed = sc.seed if seed is None else seed
-    rngs = spawn_rngs(seed)
+def build_world(sc: Scenario, factory=None) -> World:
+    """Compile the scenario's world, letting the pose source add what it needs first."""
+    from nanoflie import models
+
+    w = sc.world
+    root = models.build_world(
+        sc.vehicle.model,
+        w.room,
+        start_pos=w.start_p,
+        start_yaw_rad=math.radians(w.start_yaw_deg),
+        timestep=w.physics_dt,
+    )
+    prepare = getattr(factory, "prepare_mjcf", None)
+    if prepare is not None:
+        prepare(sc, root)
     mo = sc.vehicle.motors
     world = World(
-        sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None
+        sc.vehicle.model,
+        w,
+        mjcf_root=root,
+        motor_time_constant_s=mo.time_constant_s if mo.lag else None,
     )
     if not sc.vehicle.payload:
         if sc.vehicle.model != "crazyflie1_camera":
@@ -181,30 +190,42 @@ def fly(
                 "payload: false applies to crazyflie1_camera only", key="vehicle.payload"
             )
         world.set_vehicle_mass(BARE_CF1_MASS_KG)
+    return world
+
+
+def fly(
+    sc: Scenario,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    observers: list[FlightObserver] | tuple[FlightObserver, ...] = (),
+) -> FlightResult:
+    """Fly ``sc`` in simulation and return the log (no files written).
+
+    ``observers`` watch the flight (and may render sensors on their own schedule); they are
+    told about every log tick, telemetry message, pose, setpoint and controller step.
+    """
+    seed = sc.seed if seed is None else seed
+    rngs = spawn_rngs(seed)
+    factory = source_factory(sc.pose_source.kind)
+    world = build_world(sc, factory)
     vehicle = SimCrazyflie(world, sc.vehicle, rngs)
     timeline = Timeline.from_scenario(sc, np.array(sc.world.start_p, dtype=float))
     t_end = timeline.t_end if duration_s is None else min(duration_s, timeline.t_end)
     if sc.mission.until_battery_empty:
         t_end = duration_s if duration_s is not None else 900.0
     controller = make_controller(sc)
+    qa = vehicle._qadr
+    qpos = vehicle.data.qpos
 
     def truth():
-        d = vehicle.data
-        qa = vehicle._qadr
-        return vehicle.t, d.qpos[qa : qa + 3].copy(), d.qpos[qa + 3 : qa + 7].copy()
+        return vehicle.t, qpos[qa : qa + 3].copy(), qpos[qa + 3 : qa + 7].copy()
 
-    if sc.pose_source.kind == "truth":
-        from dataclasses import replace
-
-        from nanoflie.sim.mocap import MocapOptions
-
-        source = MocapSource(
-            replace(MocapOptions(), lag_s=0.0, noise_std_m=0.0, noise_yaw_deg=0.0),
-            rngs["pose"],
-            truth,
-        )
-    else:
-        source = MocapSource(sc.pose_source.mocap, rngs["pose"], truth)
+    observers = list(observers)
+    ctx = FlightContext(sc, world, vehicle, rngs, truth, observers)
+    source = factory(ctx)
+    for obs in observers:
+        obs.start(ctx)
     log = FlightLog()
     sp_period = 1.0 / sc.controller.setpoint_hz
     next_sp = 0.0
@@ -218,77 +239,110 @@ def fly(
     stab = sc.stability
     lo, hi = world.bounds_lo, world.bounds_hi
     dt = vehicle.dt
-    while vehicle.t < t_end - 1e-9:
-        t = vehicle.t
-        # events due now
-        if t >= source.next_sample_t - 1e-9:
-            source.sample()
-        for pose in source.poses(t):
-            log.estimates.append(pose)
-            if t >= timeline.t_active:
-                setpoint = controller.update(pose, timeline.goal(pose.t_receive or t))
-                terms = getattr(controller, "terms", None)
-                if terms is not None:
-                    log.terms_t.append(terms.t)
-                    for kind in ("p", "i", "d"):
-                        for axis, v in getattr(terms, kind).items():
-                            log.terms.setdefault(axis, {}).setdefault(kind, []).append(v)
-        if t >= next_sp - 1e-9:
-            next_sp += sp_period
-            sp = setpoint if t >= timeline.t_active else Setpoint(t, 0.0, 0.0, 0.0, 0)
-            vehicle.send_setpoint(
-                Setpoint(t, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust)
-            )
-        if t >= next_log - 1e-9:
-            next_log += LOG_DT
-            for msg in vehicle.telemetry():
-                if isinstance(msg, BatteryMsg):
-                    pass
-            _, p, q = truth()
-            g = timeline.goal(t)
-            log.t.append(t)
-            log.p_gt.append(p)
-            log.q_gt.append(q)
-            log.p_ref.append(g.p_BinW)
-            log.record.append(timeline.record_kind(t))
-            log.thrust_frac.append(vehicle.thrust_fraction)
-            log.vbat.append(vehicle.battery.vbat)
-            if t > timeline.t_active + 0.5:
-                failure = _check(
-                    p, q, g, timeline.previous_goal(t), lo, hi, stab, t > timeline.t_ramp_end
-                )
-                if failure:
-                    break
-            if sc.mission.until_battery_empty and t > timeline.t_ramp_end + 5.0:
-                if g.p_BinW[2] - p[2] > 0.25:
-                    low_since = t if low_since is None else low_since
-                    if t - low_since > 2.0:
-                        flight_time = low_since - timeline.t_active
+    result = None
+    try:
+        while vehicle.t < t_end - 1e-9:
+            t = vehicle.t
+            for obs in observers:
+                if t >= obs.next_event_t() - 1e-9:
+                    obs.advance(t)
+            for pose in source.advance(t):
+                log.estimates.append(pose)
+                for obs in observers:
+                    obs.on_pose(pose)
+                if t >= timeline.t_active and pose.valid and _finite_pose(pose):
+                    setpoint = controller.update(pose, timeline.goal(pose.t_receive or t))
+                    terms = getattr(controller, "terms", None)
+                    if terms is not None:
+                        log.terms_t.append(terms.t)
+                        for kind in ("p", "i", "d"):
+                            for axis, v in getattr(terms, kind).items():
+                                log.terms.setdefault(axis, {}).setdefault(kind, []).append(v)
+                        for obs in observers:
+                            obs.on_terms(terms)
+            if t >= next_sp - 1e-9:
+                next_sp += sp_period
+                sp = setpoint if t >= timeline.t_active else Setpoint(t, 0.0, 0.0, 0.0, 0)
+                sp = Setpoint(t, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust)
+                vehicle.send_setpoint(sp)
+                for obs in observers:
+                    obs.on_setpoint(sp)
+            if t >= next_log - 1e-9:
+                next_log += LOG_DT
+                msgs = list(vehicle.telemetry())
+                if msgs:
+                    source.feed_telemetry(msgs)
+                    for obs in observers:
+                        for msg in msgs:
+                            obs.on_telemetry(msg)
+                _, p, q = truth()
+                g = timeline.goal(t)
+                log.t.append(t)
+                log.p_gt.append(p)
+                log.q_gt.append(q)
+                log.p_ref.append(g.p_BinW)
+                log.record.append(timeline.record_kind(t))
+                log.thrust_frac.append(vehicle.thrust_fraction)
+                log.vbat.append(vehicle.battery.vbat)
+                if observers:
+                    sample = {
+                        "p_gt": p,
+                        "q_gt": q,
+                        "p_ref": g.p_BinW,
+                        "thrust_frac": vehicle.thrust_fraction,
+                        "vbat": vehicle.battery.vbat,
+                        "pwm": vehicle.pwm,
+                    }
+                    for obs in observers:
+                        obs.on_tick(t, sample)
+                if t > timeline.t_active + 0.5:
+                    failure = _check(
+                        p, q, g, timeline.previous_goal(t), lo, hi, stab, t > timeline.t_ramp_end
+                    )
+                    if failure:
                         break
-                else:
-                    low_since = None
-            if progress is not None and t >= next_progress:
-                progress(t, t_end)
-                next_progress = t + 1.0
-        t_next = min(source.next_sample_t, source.next_arrival_t(), next_sp, next_log, t_end)
-        steps = max(1, int(math.ceil((t_next - t) / dt - 1e-6)))
-        vehicle.step_until(t + steps * dt)
-    wall = time.perf_counter() - wall0
-    if progress is not None:
-        progress(vehicle.t, t_end)
-    return FlightResult(
-        scenario=sc,
-        seed=seed,
-        log=log,
-        timeline=timeline,
-        stable=failure is None,
-        failure=failure,
-        duration_s=vehicle.t,
-        wall_s=wall,
-        flight_time_s=flight_time,
-        estimator_name=source.name if sc.pose_source.kind == "mocap" else "truth",
-        vehicle=vehicle,
-    )
+                if sc.mission.until_battery_empty and t > timeline.t_ramp_end + 5.0:
+                    if g.p_BinW[2] - p[2] > 0.25:
+                        low_since = t if low_since is None else low_since
+                        if t - low_since > 2.0:
+                            flight_time = low_since - timeline.t_active
+                            break
+                    else:
+                        low_since = None
+                if progress is not None and t >= next_progress:
+                    progress(t, t_end)
+                    next_progress = t + 1.0
+            t_next = min(source.next_event_t(), next_sp, next_log, t_end)
+            for obs in observers:
+                t_next = min(t_next, obs.next_event_t())
+            steps = max(1, int(math.ceil((t_next - t) / dt - 1e-6)))
+            vehicle.step_until(t + steps * dt)
+        wall = time.perf_counter() - wall0
+        if progress is not None:
+            progress(vehicle.t, t_end)
+        result = FlightResult(
+            scenario=sc,
+            seed=seed,
+            log=log,
+            timeline=timeline,
+            stable=failure is None,
+            failure=failure,
+            duration_s=vehicle.t,
+            wall_s=wall,
+            flight_time_s=flight_time,
+            estimator_name=source.name,
+            vehicle=vehicle,
+            source_diagnostics=source.diagnostics(),
+        )
+    finally:
+        source.close()
+        for obs in observers:
+            obs.finish(result)
+    return result
+
+
+def _finite_pose(pose: PoseEstimate) -> bool:
+    return bool(np.all(np.isfinite(pose.p_BinW)) and np.all(np.isfinite(pose.q_WtoB_wxyz)))
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:

@@ -75,6 +75,8 @@ def compute_metrics(result: FlightResult) -> dict:
         est_block.update(
             {"ate_rmse_cm": e["rmse_cm"], "ate_max_cm": e["max_cm"], "scale_error_pct": None}
         )
+    if result.source_diagnostics:
+        est_block["diagnostics"] = result.source_diagnostics
     out["estimator"] = est_block
     out["realtime_factor"] = float(result.realtime_factor)
     if result.flight_time_s is not None:

@@ -20,6 +20,8 @@ from nanoflie.config import bounded, from_dict, set_path
 from nanoflie.control.position import ThesisPidOptions
 from nanoflie.control.predictive import PredictiveOptions
 from nanoflie.errors import ScenarioError
+from nanoflie.estimation.kinect.options import KinectSourceOptions
+from nanoflie.estimation.vislam.options import VislamSourceOptions
 from nanoflie.sim.crazyflie import VehicleOptions
 from nanoflie.sim.mocap import MocapOptions
 from nanoflie.sim.world import WorldOptions
@@ -27,8 +29,10 @@ from nanoflie.sim.world import WorldOptions
 
 @dataclass(frozen=True)
 class PoseSourceOptions:
-    kind: Literal["mocap", "truth"] = "mocap"
+    kind: Literal["mocap", "truth", "kinect", "vislam"] = "mocap"
     mocap: MocapOptions = field(default_factory=MocapOptions)
+    kinect: KinectSourceOptions = field(default_factory=KinectSourceOptions)
+    vislam: VislamSourceOptions = field(default_factory=VislamSourceOptions)
 
 
 @dataclass(frozen=True)
