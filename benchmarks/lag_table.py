@@ -23,9 +23,9 @@ SCENARIOS = ("hover_mocap", "hover_mocap_lag75", "hover_mocap_lag100")
 CONTROLLERS = ("thesis_pid", "predictive")
 
 
-def _run(job: tuple[str, str, int]) -> dict:
-    name, ctrl, seed = job
-    sc = load_scenario(name, [f"controller.kind={ctrl}"])
+def _run(job: tuple[str, str, int, tuple[str, ...]]) -> dict:
+    name, ctrl, seed, overrides = job
+    sc = load_scenario(name, [f"controller.kind={ctrl}", *overrides])
     m = compute_metrics(fly(sc, seed=seed))
     return {
         "scenario": name,
@@ -42,13 +42,22 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", default=None)
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override every run"
+    )
     args = p.parse_args()
-    jobs = [(s, c, k) for s in SCENARIOS for c in CONTROLLERS for k in range(args.seeds)]
+    jobs = [
+        (s, c, k, tuple(args.set))
+        for s in SCENARIOS
+        for c in args.controllers
+        for k in range(args.seeds)
+    ]
     with ProcessPoolExecutor(args.workers) as ex:
         runs = list(ex.map(_run, jobs))
     table = []
     for s in SCENARIOS:
-        for c in CONTROLLERS:
+        for c in args.controllers:
             rs = [r for r in runs if r["scenario"] == s and r["controller"] == c]
             xyz = [r["hover"]["rmse_cm"]["xyz"] for r in rs if r["hover"]]
             row = {

@@ -18,6 +18,7 @@ from typing import Literal
 
 from nanoflie.control.mixer import SaturationMode, mix_x
 from nanoflie.control.pid import (
+    INT16_MAX,
     DerivativeMode,
     PidGains,
     PidState,
@@ -169,6 +170,52 @@ class AttitudeRateController:
         self.out_yaw = saturate_int16(
             pid_step(self._rate[2], self.yaw_rate_desired, gyro_z, dt, prof.rate_yaw, d)
         )
+
+    def rate_update_mix(
+        self, gyro_x: float, gyro_y: float, gyro_z: float, thrust: float
+    ) -> tuple[int, int, int, int]:
+        """:meth:`rate_update` then :meth:`mix`, fused for the 500 Hz hot path (same result)."""
+        prof = self.profile
+        dt = 1.0 / prof.rate_hz
+        on_error = prof.derivative == "error"
+        outs = []
+        for state, desired, measured, g in (
+            (self._rate[0], self.roll_rate_desired, gyro_x, prof.rate_roll),
+            (self._rate[1], self.pitch_rate_desired, -gyro_y, prof.rate_pitch),
+            (self._rate[2], self.yaw_rate_desired, gyro_z, prof.rate_yaw),
+        ):
+            e = desired - measured
+            integ = state.integ + e * dt
+            lim = g.i_limit
+            if integ > lim:
+                integ = lim
+            elif integ < -lim:
+                integ = -lim
+            state.integ = integ
+            if on_error:
+                deriv = (e - state.prev_error) / dt
+            else:
+                deriv = -(measured - state.prev_measured) / dt if state.primed else 0.0
+            p = g.kp * e
+            i = g.ki * integ
+            d = g.kd * deriv
+            state.out_p, state.out_i, state.out_d = p, i, d
+            out = p + i + d
+            lim = g.output_limit
+            if lim > 0.0:
+                out = lim if out > lim else (-lim if out < -lim else out)
+            state.prev_error = e
+            state.prev_measured = measured
+            state.primed = True
+            if out > INT16_MAX:  # saturate_int16
+                out = INT16_MAX
+            elif out < -INT16_MAX:
+                out = -INT16_MAX
+            else:
+                out = float(int(out))
+            outs.append(out)
+        self.out_roll, self.out_pitch, self.out_yaw = outs
+        return mix_x(thrust, outs[0], outs[1], -outs[2], prof.saturation)
 
     def mix(self, thrust: float) -> tuple[int, int, int, int]:
         """Distribute power; control.yaw = -yaw output as the firmware does."""

@@ -116,3 +116,23 @@ def test_cascade_pushes_towards_the_setpoint(profile):
     m1, m2, m3, m4 = ctl.mix(30000.0)
     assert ctl.roll_rate_desired > 0
     assert m3 + m4 > m1 + m2  # right side down: left motors faster
+
+
+@pytest.mark.parametrize("profile", [CF1_2014, CF2], ids=lambda p: p.name)
+def test_fused_rate_and_mix_equals_the_separate_steps(profile):
+    """The simulator's fused 500 Hz path must give bit-identical PWMs and PID state."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    a, b = AttitudeRateController(profile), AttitudeRateController(profile)
+    for _ in range(500):
+        cmd = AttitudeCommand(*rng.normal(0.0, 10.0, 3), float(rng.uniform(10000, 60000)))
+        roll, pitch, yaw = rng.normal(0.0, 5.0, 3)
+        a.attitude_update(cmd, roll, pitch, yaw)
+        b.attitude_update(cmd, roll, pitch, yaw)
+        gyro = rng.normal(0.0, 200.0, 3)
+        a.rate_update(*gyro)
+        separate = a.mix(cmd.thrust)
+        fused = b.rate_update_mix(*gyro, cmd.thrust)
+        assert fused == separate
+        assert (b.out_roll, b.out_pitch, b.out_yaw) == (a.out_roll, a.out_pitch, a.out_yaw)
