@@ -15,3 +15,16 @@ if os.environ.get("MUJOCO_GL") == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 __version__ = "0.1.0"
+
+
+def _register_envs() -> None:
+    # ``import nanoflie`` makes gymnasium.make("nanoflie/Hover-v0") work (gymnasium 1.x does not
+    # run the ``gymnasium.envs`` entry point by itself). The env modules load only on make().
+    try:
+        from nanoflie.envs import register_envs
+    except ImportError:  # gymnasium missing: the rest of nanoflie works without it
+        return
+    register_envs()
+
+
+_register_envs()

@@ -27,7 +27,7 @@ from nanoflie.sim.world import World, WorldOptions
 
 G = 9.80665
 RAD = 180.0 / math.pi
-STREAMS = ("vehicle", "disturbance", "imu", "uplink", "downlink", "pose")
+STREAMS = ("vehicle", "disturbance", "imu", "uplink", "downlink", "pose", "baro")
 
 
 @dataclass(frozen=True, slots=True)

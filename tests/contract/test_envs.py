@@ -272,3 +272,19 @@ def test_vector_envs(vector_cls):
         assert np.all(np.isfinite(obs)) and np.all(info["t"] == pytest.approx(0.06))
     finally:
         venv.close()
+
+
+def test_import_nanoflie_registers_the_envs():
+    """A fresh interpreter: ``import nanoflie`` alone makes ``gymnasium.make`` find the ids."""
+    import subprocess
+    import sys
+
+    code = (
+        "import nanoflie, gymnasium\n"
+        "ids = [i for i in gymnasium.registry if i.startswith('nanoflie/')]\n"
+        "print(sorted(ids))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "nanoflie/Hover-v0" in out.stdout
+    assert "nanoflie/Waypoints-v0" in out.stdout
+    assert "nanoflie/Trajectory-v0" in out.stdout
