@@ -31,6 +31,7 @@ from nanoflie.estimation.mahony import (
 from nanoflie.sim.aero import AeroOptions, Disturbance, DisturbanceOptions, ground_effect_gain
 from nanoflie.sim.link import DelayLine, LinkOptions
 from nanoflie.sim.power import Battery, BatteryOptions, MotorOptions
+from nanoflie.sim.sensors.baro import BaroOptions, vehicle_barometer
 from nanoflie.sim.sensors.imu import ImuNoise, ImuOptions
 from nanoflie.sim.world import World
 
@@ -64,6 +65,7 @@ class VehicleOptions:
     aero: AeroOptions = field(default_factory=AeroOptions)
     disturbance: DisturbanceOptions = field(default_factory=DisturbanceOptions)
     imu: ImuOptions = field(default_factory=ImuOptions)
+    baro: BaroOptions = field(default_factory=BaroOptions)
     commander: CommanderOptions = field(default_factory=CommanderOptions)
     gyro_bias: GyroBiasOptions = field(default_factory=GyroBiasOptions)
     telemetry: TelemetryOptions = field(default_factory=TelemetryOptions)
@@ -136,6 +138,8 @@ class SimCrazyflie:
             else None
         )
         self.rotor_thrust = [0.0, 0.0, 0.0, 0.0]
+        self._thrust_poly = tuple(float(c) for c in mo.thrust_poly)
+        self._thrust_scale = float(mo.thrust_scale)
         self.pwm = (0, 0, 0, 0)
         self._gyro_adr = world.gyro_adr
         self._acc_adr = world.acc_adr
@@ -160,7 +164,7 @@ class SimCrazyflie:
         self.downlink.set_downlink_load(self.downlink_bytes_s)
         self.uplink.set_downlink_load(self.downlink_bytes_s)
         self.max_contact_speed = 0.0
-        self.baro_source = None  # set by the sensors layer when a barometer is simulated
+        self.baro_source = vehicle_barometer(options.baro, rngs["baro"], self)
         mujoco.mj_forward(m, d)
 
     # -- the Vehicle port ---------------------------------------------------------------
@@ -217,33 +221,32 @@ class SimCrazyflie:
     def _set_motors(self, pwm: tuple[int, int, int, int]) -> None:
         """Commanded rotor thrusts; the lag is the actuators' filterexact dynamics."""
         self.pwm = pwm
-        vbat = self.battery.vbat
-        mo = self.options.motors
-        g = self.motor_gain
-        ge = self._ground_gain
-        ctrl = self.data.ctrl
-        c0, c1, c2, c3 = mo.thrust_poly
-        scale = mo.thrust_scale * ge
-        out = []
-        for i in range(4):
-            p = pwm[i]
-            if p <= 0:
-                out.append(0.0)
-                continue
-            v = vbat * p * (1.0 / 65535.0)
-            f = c0 + v * (c1 + v * (c2 + v * c3))
-            out.append(f * scale * g[i] if f > 0.0 else 0.0)
-        ctrl[self._ctrl_slice] = out
+        c0, c1, c2, c3 = self._thrust_poly
+        k = self.battery.vbat * (1.0 / 65535.0)
+        scale = self._thrust_scale * self._ground_gain
+        g0, g1, g2, g3 = self.motor_gain
+        p0, p1, p2, p3 = pwm
+        v = k * p0
+        f0 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g0 if p0 > 0 else 0.0
+        v = k * p1
+        f1 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g1 if p1 > 0 else 0.0
+        v = k * p2
+        f2 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g2 if p2 > 0 else 0.0
+        v = k * p3
+        f3 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g3 if p3 > 0 else 0.0
+        self.data.ctrl[self._ctrl_slice] = (
+            f0 if f0 > 0.0 else 0.0,
+            f1 if f1 > 0.0 else 0.0,
+            f2 if f2 > 0.0 else 0.0,
+            f3 if f3 > 0.0 else 0.0,
+        )
 
     _ground_gain = 1.0
 
     def _firmware_tick(self, k: int, t: float) -> None:
-        d = self.data
-        sd = d.sensordata
+        sd = self.data.sensordata.tolist()
         ga, aa = self._gyro_adr, self._acc_adr
-        gyro = sd[ga : ga + 3].tolist()
-        acc = sd[aa : aa + 3].tolist()
-        gyro, acc = self.imu.apply(gyro, acc, self._thrust_ratio)
+        gyro, acc = self.imu.apply(sd[ga : ga + 3], sd[aa : aa + 3], self._thrust_ratio)
         gx, gy, gz = gyro[0] * RAD, gyro[1] * RAD, gyro[2] * RAD
         ax, ay, az = acc[0] / G, acc[1] / G, acc[2] / G
         cal = self.calibrator
@@ -272,13 +275,16 @@ class SimCrazyflie:
                 ctl.reset(yaw)
             else:
                 ctl.attitude_update(cmd, roll, pitch, yaw)
-        if self.thrust_cmd <= 0.0:
-            self._set_motors((0, 0, 0, 0))
-        else:
+        thrust = self.thrust_cmd
+        if thrust <= 0.0:
+            self._set_motors(_OFF)
+            return
+        if prof.battery_compensation:
+            thrust = _compensate(thrust, self.battery.vbat)
+        if type(ctl) is AttitudeRateController:  # the fused hot path (same arithmetic)
+            self._set_motors(ctl.rate_update_mix(gx, gy, gz, thrust))
+        else:  # a wrapped controller (the gymnasium action levels)
             ctl.rate_update(gx, gy, gz)
-            thrust = self.thrust_cmd
-            if prof.battery_compensation:
-                thrust = _compensate(thrust, self.battery.vbat)
             self._set_motors(ctl.mix(thrust))
 
     _thrust_ratio = 0.0
@@ -375,6 +381,9 @@ class SimCrazyflie:
 
     def motor_output(self) -> MotorOutput:
         return MotorOutput(self.t, self.pwm)
+
+
+_OFF = (0, 0, 0, 0)
 
 
 def _compensate(thrust: float, vbat: float) -> float:

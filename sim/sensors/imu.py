@@ -48,14 +48,14 @@ class ImuNoise:
         self._walk = on * opts.gyro_bias_walk_deg_s_rts * DEG / math.sqrt(rate_hz)
         self._vib_acc = on * opts.vibration_acc_std_m_s2
         self._vib_gyro = on * opts.vibration_gyro_std_deg_s * DEG
-        self._buf = np.empty((0, 9))
+        self._buf: list[list[float]] = []
         self._i = 0
 
     def _row(self) -> list[float]:
         if self._i >= len(self._buf):
-            self._buf = self.rng.standard_normal((4096, 9))
+            self._buf = self.rng.standard_normal((4096, 9)).tolist()
             self._i = 0
-        r = self._buf[self._i].tolist()
+        r = self._buf[self._i]
         self._i += 1
         return r
 

@@ -98,7 +98,10 @@ def test_fly_writes_outputs_and_is_deterministic(tmp_path):
     assert other["hover"]["rmse_cm"] != outs[0]["hover"]["rmse_cm"]
 
 
-@pytest.mark.parametrize("cmd", ["sweep", "regress"])
-def test_unavailable_commands_say_so(cmd, capsys):
-    assert main([cmd]) == 1
-    assert "not available" in capsys.readouterr().err
+@pytest.mark.parametrize("cmd", sorted(__import__("nanoflie.cli").cli.COMMAND_MODULES))
+def test_every_subcommand_answers_help(cmd, capsys):
+    """Each subcommand module loads and documents itself (or says it is not available)."""
+    with pytest.raises(SystemExit) as exc:
+        main([cmd, "--help"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip()

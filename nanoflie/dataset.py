@@ -1,0 +1,214 @@
+"""Reading EuRoC-layout datasets: those ``nanoflie record`` writes and real EuRoC sequences.
+
+:func:`load_euroc` takes the sequence folder (holding ``mav0/``) or ``mav0/`` itself and reads
+``cam0``, ``imu0`` and ``state_groundtruth_estimate0``, plus nanoflie's extra sensors where
+present: ``baro0``, ``baro_ref0``, ``attitude0`` and ``depth0``. A real EuRoC sequence has no
+barometer or attitude; those fields are None. Timestamps stay integer nanoseconds (``t_ns``);
+``t`` properties give seconds. Malformed files raise
+:class:`~nanoflie.errors.ScenarioError` naming the file and the line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from nanoflie.errors import ScenarioError
+from nanoflie.trajectory import EurocState, read_euroc_groundtruth
+
+
+@dataclass(frozen=True)
+class ImageStream:
+    """Frames of a camera or depth folder: ``(t_ns, path)``, oldest first."""
+
+    t_ns: np.ndarray  # (N,) int64
+    paths: tuple[Path, ...]
+    yaml_path: Path | None
+
+    @property
+    def frames(self) -> list[tuple[int, Path]]:
+        return [(int(t), p) for t, p in zip(self.t_ns, self.paths, strict=True)]
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.t_ns * 1e-9
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+
+@dataclass(frozen=True)
+class ImuSeries:
+    t_ns: np.ndarray  # (N,) int64
+    gyro_B_rad_s: np.ndarray  # (N, 3)
+    acc_B_m_s2: np.ndarray  # (N, 3)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.t_ns * 1e-9
+
+
+@dataclass(frozen=True)
+class BaroSeries:
+    t_ns: np.ndarray
+    pressure_pa: np.ndarray
+    temperature_c: np.ndarray
+    asl_m: np.ndarray
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.t_ns * 1e-9
+
+
+@dataclass(frozen=True)
+class AttitudeSeries:
+    t_ns: np.ndarray
+    q_WtoB_wxyz: np.ndarray  # (N, 4)
+    rpy_deg: np.ndarray  # (N, 3) roll, pitch, yaw
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.t_ns * 1e-9
+
+
+@dataclass(frozen=True)
+class EurocDataset:
+    root: Path  # the mav0 folder
+    cam0: ImageStream | None
+    imu: ImuSeries | None
+    groundtruth: EurocState | None
+    baro: BaroSeries | None
+    baro_ref: BaroSeries | None
+    attitude: AttitudeSeries | None
+    depth: ImageStream | None
+    cam0_T_BS: np.ndarray | None  # (4, 4), p_B = T_BS p_C
+
+    @property
+    def camera_yaml(self) -> Path | None:
+        return self.cam0.yaml_path if self.cam0 is not None else None
+
+    def camera(self):
+        """The cam0 camera model (FOV for nanoflie recordings, pinhole-radtan for EuRoC)."""
+        from nanoflie.estimation.camera_yaml import load_camera_yaml
+
+        if self.camera_yaml is None:
+            raise ScenarioError("the dataset has no cam0/sensor.yaml", file=str(self.root))
+        return load_camera_yaml(self.camera_yaml)
+
+
+def read_csv_rows(path: Path, n_cols: int, what: str) -> tuple[np.ndarray, list[list[str]]]:
+    """Integer-ns first column and the remaining cells as strings; ``#`` lines skipped."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {what} ({exc.strerror})", file=str(path)) from exc
+    stamps: list[int] = []
+    rows: list[list[str]] = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        cells = [c.strip() for c in s.split(",")]
+        if len(cells) != n_cols:
+            raise ScenarioError(f"line {lineno}: expected {n_cols} comma-separated values "
+                                f"({what}), got {len(cells)}", file=str(path))
+        try:
+            stamp = int(cells[0])
+        except ValueError:
+            raise ScenarioError(f"line {lineno}: timestamp {cells[0]!r} is not an integer in "
+                                "nanoseconds", file=str(path)) from None
+        if stamps and stamp < stamps[-1]:
+            raise ScenarioError(f"line {lineno}: timestamp {stamp} is earlier than the previous "
+                                "one", file=str(path))
+        stamps.append(stamp)
+        rows.append(cells[1:])
+    return np.asarray(stamps, dtype=np.int64), rows
+
+
+def _numeric(path: Path, n_cols: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    stamps, rows = read_csv_rows(path, n_cols, what)
+    try:
+        values = np.array(rows, dtype=float).reshape(len(rows), n_cols - 1)
+    except ValueError as exc:
+        raise ScenarioError(f"non-numeric value in {what}: {exc}", file=str(path)) from None
+    return stamps, values
+
+
+def _images(folder: Path, what: str) -> ImageStream | None:
+    csv = folder / "data.csv"
+    if not csv.exists():
+        return None
+    stamps, rows = read_csv_rows(csv, 2, f"{what}: timestamp, filename")
+    paths = tuple(folder / "data" / r[0] for r in rows)
+    missing = [p for p in paths if not p.exists()]
+    if missing:
+        raise ScenarioError(f"{len(missing)} listed images are missing, e.g. {missing[0].name}",
+                            file=str(csv))
+    yaml_path = folder / "sensor.yaml"
+    return ImageStream(stamps, paths, yaml_path if yaml_path.exists() else None)
+
+
+def _baro(folder: Path) -> BaroSeries | None:
+    csv = folder / "data.csv"
+    if not csv.exists():
+        return None
+    t, v = _numeric(csv, 4, "timestamp, pressure, temperature, asl")
+    return BaroSeries(t, v[:, 0], v[:, 1], v[:, 2])
+
+
+def _cam_T_BS(cam_dir: Path) -> np.ndarray | None:
+    from nanoflie.estimation.camera_yaml import load_camera_calibration
+
+    sensor = cam_dir / "sensor.yaml"
+    if sensor.exists():
+        calibration = load_camera_calibration(sensor)
+        if calibration.T_BS is not None:
+            return calibration.T_BS
+    extra = cam_dir / "T_BS.yaml"
+    if not extra.exists():
+        return None
+    import yaml
+
+    doc = yaml.safe_load(extra.read_text())
+    try:
+        T = np.array(doc["T_BS"]["data"], dtype=float).reshape(4, 4)
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ScenarioError(f"expected T_BS: {{rows: 4, cols: 4, data: [16 numbers]}} ({exc})",
+                            file=str(extra), key="T_BS") from None
+    return T
+
+
+def load_euroc(path: str | Path) -> EurocDataset:
+    """Read a EuRoC-layout dataset (see the module docstring)."""
+    path = Path(path)
+    root = path / "mav0" if (path / "mav0").is_dir() else path
+    if not root.is_dir():
+        raise ScenarioError("no such dataset folder (expected DIR/mav0/ or mav0/ itself)",
+                            file=str(path))
+    cam0 = _images(root / "cam0", "cam0")
+    imu = None
+    if (root / "imu0/data.csv").exists():
+        t, v = _numeric(root / "imu0/data.csv", 7, "timestamp, gyro xyz, accel xyz")
+        imu = ImuSeries(t, v[:, 0:3], v[:, 3:6])
+    gt_csv = root / "state_groundtruth_estimate0/data.csv"
+    groundtruth = read_euroc_groundtruth(gt_csv) if gt_csv.exists() else None
+    attitude = None
+    if (root / "attitude0/data.csv").exists():
+        t, v = _numeric(root / "attitude0/data.csv", 8, "timestamp, q wxyz, roll, pitch, yaw")
+        attitude = AttitudeSeries(t, v[:, 0:4], v[:, 4:7])
+    if cam0 is None and imu is None and groundtruth is None:
+        raise ScenarioError("no cam0/, imu0/ or state_groundtruth_estimate0/ data.csv found",
+                            file=str(root))
+    return EurocDataset(
+        root=root,
+        cam0=cam0,
+        imu=imu,
+        groundtruth=groundtruth,
+        baro=_baro(root / "baro0"),
+        baro_ref=_baro(root / "baro_ref0"),
+        attitude=attitude,
+        depth=_images(root / "depth0", "depth0"),
+        cam0_T_BS=_cam_T_BS(root / "cam0") if cam0 is not None else None,
+    )
