@@ -1,10 +1,11 @@
 """A real (or served) Crazyflie as the :class:`~nanoflie.ports.Vehicle` port, through cflib.
 
 :class:`CflibVehicle` connects by URI (``radio://0/80/2M/E7E7E7E7E7`` or
-``udp://127.0.0.1:19850`` for ``nanoflie serve``), caches the TOCs, starts three log blocks
-(attitude ``stabilizer.*``, IMU ``gyro.*`` + ``acc.*``, battery ``pm.*``) and turns their
-callbacks into a queue of :class:`~nanoflie.messages.Attitude`, :class:`ImuSample` and
-:class:`Battery` messages, stamped on the host clock (see :mod:`.clocksync`: pings on the
+``udp://127.0.0.1:19850`` for ``nanoflie serve``), caches the TOCs, starts up to four log blocks
+(attitude ``stabilizer.*``, IMU ``gyro.*`` + ``acc.*``, battery ``pm.*``; barometer ``baro.*``
+when ``baro_period_ms`` > 0) and turns their callbacks into a queue of
+:class:`~nanoflie.messages.Attitude`, :class:`ImuSample`, :class:`Battery` and :class:`Baro`
+messages, stamped on the host clock (see :mod:`.clocksync`: pings on the
 LINKCTRL echo channel plus the log packets' firmware stamps).
 
 Never hangs: cflib has no timeouts over UDP, so every blocking cflib call runs under
@@ -41,7 +42,7 @@ from nanoflie.hardware.clocksync import ClockEstimate, ClockSync, ClockSyncOptio
 
 from nanoflie.config import bounded
 from nanoflie.errors import LinkError
-from nanoflie.messages import Attitude, Battery, ImuSample, Setpoint
+from nanoflie.messages import Attitude, Baro, Battery, ImuSample, Setpoint
 
 logger = logging.getLogger(__name__)
 
@@ -55,6 +56,7 @@ ATTITUDE_VARS = ("stabilizer.roll", "stabilizer.pitch", "stabilizer.yaw")
 IMU_VARS = ("gyro.x", "gyro.y", "gyro.z", "acc.x", "acc.y", "acc.z")
 BATTERY_VARS = ("pm.vbat", "pm.batteryLevel")
 BATTERY_VAR_BYTES = 4 + 1
+BARO_VARS = ("baro.asl", "baro.temp", "baro.pressure")
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,7 @@ class CflibOptions:
     attitude_period_ms: int = bounded(10, 0, 2540, "0 disables; a multiple of 10")
     imu_period_ms: int = bounded(10, 0, 2540, "0 disables; a multiple of 10")
     battery_period_ms: int = bounded(100, 0, 2540, "0 disables; a multiple of 10")
+    baro_period_ms: int = bounded(0, 0, 2540, "0 (default) disables; a multiple of 10")
     cache_dir: str = "~/.cache/nanoflie/cflib-toc"
     connect_timeout_s: float = bounded(10.0, 0.1, 120.0, "TOC download without a cache is slow")
     call_timeout_s: float = bounded(2.0, 0.05, 60.0, "any single cflib call")
@@ -108,6 +111,7 @@ def requested_downlink_B_s(options: CflibOptions) -> float:
         log_block_bytes_per_s(FLOAT_B * len(ATTITUDE_VARS), options.attitude_period_ms)
         + log_block_bytes_per_s(FLOAT_B * len(IMU_VARS), options.imu_period_ms)
         + log_block_bytes_per_s(BATTERY_VAR_BYTES, options.battery_period_ms)
+        + log_block_bytes_per_s(FLOAT_B * len(BARO_VARS), options.baro_period_ms)
     )
 
 
@@ -151,7 +155,8 @@ class CflibVehicle:
     ):
         self.uri = uri
         self.options = options or CflibOptions()
-        for name in ("attitude_period_ms", "imu_period_ms", "battery_period_ms"):
+        for name in ("attitude_period_ms", "imu_period_ms", "battery_period_ms",
+                     "baro_period_ms"):
             period = getattr(self.options, name)
             if period % 10:
                 raise ValueError(f"CflibOptions.{name} = {period}: log periods are in 10 ms steps")
@@ -169,7 +174,7 @@ class CflibVehicle:
         self._log_configs: list[Any] = []
         self.connect_time_s: float | None = None
         self.downlink_B_s = check_link_budget(self.options)
-        self.counts = {"attitude": 0, "imu": 0, "battery": 0, "dropped": 0}
+        self.counts = {"attitude": 0, "imu": 0, "battery": 0, "baro": 0, "dropped": 0}
         self.cf: Any = None
 
     # -- life cycle ----------------------------------------------------------------------
@@ -311,6 +316,7 @@ class CflibVehicle:
             ("attitude", ATTITUDE_VARS, o.attitude_period_ms, self._on_attitude),
             ("imu", IMU_VARS, o.imu_period_ms, self._on_imu),
             ("battery", BATTERY_VARS, o.battery_period_ms, self._on_battery),
+            ("baro", BARO_VARS, o.baro_period_ms, self._on_baro),
         )
         for name, variables, period, handler in blocks:
             if period <= 0:
@@ -367,6 +373,11 @@ class CflibVehicle:
         t = self._host_time(stamp_ms)
         soc = float(d["pm.batteryLevel"]) / 100.0
         self._put("battery", Battery(t, float(d["pm.vbat"]), soc, float("nan")))
+
+    def _on_baro(self, stamp_ms: int, d: dict) -> None:
+        t = self._host_time(stamp_ms)
+        self._put("baro", Baro(t, float(d["baro.pressure"]) * 100.0, float(d["baro.temp"]),
+                               float(d["baro.asl"])))
 
     def _on_packet(self, pk: Any) -> None:
         self._last_rx = self._clock()

@@ -40,12 +40,20 @@ def bench_physics(seconds: float = 20.0) -> dict:
     vehicle.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
     vehicle.step_until(0.5)
     t_sim0 = vehicle.t
+    # Wall time, and the best of 1 s chunks (the least disturbed by other load on the machine).
+    chunks = []
     w0 = time.perf_counter()
+    c0 = time.process_time()
     while vehicle.t < t_sim0 + seconds:
-        vehicle.send_setpoint(Setpoint(vehicle.t, 0.0, 0.0, 0.0, thrust))
-        vehicle.step_until(vehicle.t + 0.01)
-        vehicle.telemetry()
+        wc = time.perf_counter()
+        t_chunk = vehicle.t
+        while vehicle.t < min(t_chunk + 1.0, t_sim0 + seconds) - 1e-9:
+            vehicle.send_setpoint(Setpoint(vehicle.t, 0.0, 0.0, 0.0, thrust))
+            vehicle.step_until(vehicle.t + 0.01)
+            vehicle.telemetry()
+        chunks.append((vehicle.t - t_chunk) / (time.perf_counter() - wc))
     wall = time.perf_counter() - w0
+    cpu = time.process_time() - c0
     steps = seconds / vehicle.dt
     closed = fly(sc, duration_s=seconds)
     return {
@@ -57,6 +65,11 @@ def bench_physics(seconds: float = 20.0) -> dict:
             "steps_per_s": steps / wall,
             "realtime_factor": seconds / wall,
             "us_per_step": wall / steps * 1e6,
+            "cpu_s": cpu,
+            "realtime_factor_cpu": seconds / cpu,
+            "realtime_factor_best_1s": max(chunks),
+            "realtime_factor_median_1s": float(np.median(chunks)),
+            "load_average_1min": os.getloadavg()[0],
         },
         "closed_loop_mocap": {
             "sim_s": closed.duration_s,

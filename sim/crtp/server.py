@@ -5,7 +5,9 @@ starts a :class:`~nanoflie.sim.crtp.peer.CrtpPeer` with a
 :class:`~nanoflie.sim.crtp.sim_bridge.SimFirmwareBridge`, and steps the vehicle to the wall
 clock (``step_until(elapsed)`` every ``tick_s``, holding the bridge's lock). It also streams
 the ground-truth pose as motion capture, with the scenario's mocap rate, lag, noise and
-dropouts, on UDP ``port + 100`` (the format is in :mod:`nanoflie.hardware.mocap`).
+dropouts, on UDP ``port + 100`` (the format is in :mod:`nanoflie.hardware.mocap`), and
+the exact ground truth (no lag, no noise) at :data:`TRUTH_HZ` in the same format on
+``port + 101`` (``--truth-port``), for clients that score a hardware-in-the-loop flight.
 
 Usage::
 
@@ -42,6 +44,9 @@ from nanoflie.errors import LinkError, ScenarioError
 from nanoflie.scenario import Scenario, load_scenario
 
 logger = logging.getLogger(__name__)
+
+TRUTH_PORT_OFFSET = MOCAP_PORT_OFFSET + 1
+TRUTH_HZ = 100.0  # the ground-truth stream's rate, as the flight loop's log
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,7 @@ class SimServer:
         realtime: bool = True,
         seed: int | None = None,
         options: ServeOptions | None = None,
+        truth_port: int | None = None,
     ):
         self.scenario = scenario
         self.options = options or ServeOptions()
@@ -96,6 +102,11 @@ class SimServer:
         self.peer = CrtpPeer(self.bridge, host, port, self.options.peer)
         self._port_req = port
         self._mocap_port_req = mocap_port
+        self._truth_port_req = truth_port
+        self._truth_sock: socket.socket | None = None
+        self._truth_subscribers: dict[tuple[str, int], float] = {}
+        self._next_truth_t = 0.0
+        self.truth_sent = 0
         mo = scenario.pose_source.mocap
         if scenario.pose_source.kind == "truth":
             mo = replace(MocapOptions(), lag_s=0.0, noise_std_m=0.0, noise_yaw_deg=0.0)
@@ -122,32 +133,42 @@ class SimServer:
             raise LinkError("the server is not started; call start() first")
         return self._mocap_sock.getsockname()
 
+    @property
+    def truth_address(self) -> tuple[str, int]:
+        if self._truth_sock is None:
+            raise LinkError("the server is not started; call start() first")
+        return self._truth_sock.getsockname()
+
     def start(self) -> SimServer:
         self.peer.start()
-        port = self._mocap_port_req
-        if port is None:
-            port = self.peer.port + MOCAP_PORT_OFFSET if self._port_req else 0
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            sock.bind((self.host, port))
-        except OSError as exc:
-            sock.close()
-            self.peer.stop()
-            raise LinkError(
-                f"cannot bind the mocap stream to {self.host}:{port} ({exc}); "
-                "pass another mocap port (--mocap-port) or 0 for a free one"
-            ) from exc
-        sock.setblocking(False)
-        self._mocap_sock = sock
+        socks = []
+        for what, req, offset in (("mocap", self._mocap_port_req, MOCAP_PORT_OFFSET),
+                                  ("truth", self._truth_port_req, TRUTH_PORT_OFFSET)):
+            port = req if req is not None else (self.peer.port + offset if self._port_req else 0)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.bind((self.host, port))
+            except OSError as exc:
+                for s in (*socks, sock):
+                    s.close()
+                self.peer.stop()
+                raise LinkError(
+                    f"cannot bind the {what} stream to {self.host}:{port} ({exc}); "
+                    f"pass another {what} port (--{what}-port) or 0 for a free one"
+                ) from exc
+            sock.setblocking(False)
+            socks.append(sock)
+        self._mocap_sock, self._truth_sock = socks
         logger.info("serving %s on %s, mocap on udp %s:%d",
                     self.scenario.name, self.uri, *self.mocap_address)
         return self
 
     def close(self) -> None:
         self.peer.stop()
-        if self._mocap_sock is not None:
-            self._mocap_sock.close()
-            self._mocap_sock = None
+        for sock in (self._mocap_sock, self._truth_sock):
+            if sock is not None:
+                sock.close()
+        self._mocap_sock = self._truth_sock = None
 
     def __enter__(self) -> SimServer:
         return self.start()
@@ -214,6 +235,7 @@ class SimServer:
                 if v.t >= src.next_sample_t - 1e-9:
                     src.sample()
             self._send_poses(v.t)
+            self._send_truth()
             if t_next >= target - 1e-12:
                 break
         if self.realtime and self._wall0 is not None:
@@ -253,8 +275,33 @@ class SimServer:
                 except OSError as exc:
                     logger.debug("mocap send to %s failed: %r", addr, exc)
 
+    def _send_truth(self) -> None:
+        v = self.vehicle
+        if self._truth_sock is None or v.t < self._next_truth_t - 1e-9:
+            return
+        period = 1.0 / TRUTH_HZ
+        self._next_truth_t = (math.floor(v.t / period + 1e-6) + 1) * period
+        if not self._truth_subscribers:
+            return
+        t, p, q = self._truth()
+        data = encode_sample(self.truth_sent, t, self._unix0 + t - self._sim_offset, p, q)
+        self.truth_sent += 1
+        for addr in list(self._truth_subscribers):
+            try:
+                self._truth_sock.sendto(data, addr)
+            except OSError as exc:
+                logger.debug("truth send to %s failed: %r", addr, exc)
+
     def _serve_mocap_requests(self) -> None:
-        sock = self._mocap_sock
+        self._serve_requests(self._mocap_sock, self._subscribers)
+        now = time.monotonic()
+        self._truth_subscribers = {
+            a: t for a, t in self._truth_subscribers.items()
+            if now - t < self.options.subscription_timeout_s
+        }
+        self._serve_requests(self._truth_sock, self._truth_subscribers)
+
+    def _serve_requests(self, sock: socket.socket | None, subscribers: dict) -> None:
         if sock is None:
             return
         while True:
@@ -267,9 +314,9 @@ class SimServer:
                 return
             except OSError:
                 continue
-            if addr not in self._subscribers:
-                logger.info("mocap subscriber %s:%d", *addr)
-            self._subscribers[addr] = time.monotonic()
+            if addr not in subscribers:
+                logger.info("subscriber %s:%d on %s:%d", *addr, *sock.getsockname())
+            subscribers[addr] = time.monotonic()
 
 
 def serve(
@@ -282,10 +329,11 @@ def serve(
     mocap_port: int | None = None,
     seed: int | None = None,
     on_ready: Callable[[SimServer], None] | None = None,
+    truth_port: int | None = None,
 ) -> ServeStats:
     """Serve ``scenario`` until ``stop_event``, ``duration_s`` or Ctrl-C; returns the stats."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    with SimServer(sc, host, port, mocap_port, realtime, seed) as server:
+    with SimServer(sc, host, port, mocap_port, realtime, seed, truth_port=truth_port) as server:
         if on_ready is not None:
             on_ready(server)
         try:
@@ -305,6 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"CRTP port (default {DEFAULT_PORT}; cflib scans 19850-19859)")
     p.add_argument("--mocap-port", type=int, default=None,
                    help=f"mocap stream port (default port + {MOCAP_PORT_OFFSET})")
+    p.add_argument("--truth-port", type=int, default=None,
+                   help=f"ground-truth stream port (default port + {TRUTH_PORT_OFFSET})")
     p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
@@ -328,10 +378,12 @@ def main_serve(args: Sequence[str] | argparse.Namespace) -> int:
     def ready(server: SimServer) -> None:
         host, mport = server.mocap_address
         print(f"Serving {sc.name}: connect cflib to {server.uri} "
-              f"(mocap stream on udp {host}:{mport}); Ctrl-C stops.", flush=True)
+              f"(mocap stream on udp {host}:{mport}, ground truth on udp "
+              f"{host}:{server.truth_address[1]}); Ctrl-C stops.", flush=True)
 
     stats = serve(sc, ns.host, ns.port, realtime=not getattr(ns, "fast", False),
-                  duration_s=ns.duration, mocap_port=ns.mocap_port, seed=ns.seed, on_ready=ready)
+                  duration_s=ns.duration, mocap_port=ns.mocap_port, seed=ns.seed, on_ready=ready,
+                  truth_port=getattr(ns, "truth_port", None))
     print(f"served {stats.sim_time_s:.1f} s of sim time in {stats.wall_s:.1f} s; "
           f"{stats.mocap_sent} mocap samples sent", flush=True)
     return 0
