@@ -27,8 +27,24 @@ fly: $(VENV)/.installed
 	$(VENV)/bin/nanoflie fly $(SCENARIO)
 	@echo "results: runs/$(SCENARIO)-0/ (metrics.json, ground_truth.tum, estimate.tum, *.png)"
 
-test: $(VENV)/.installed
+# The test-only extras: Ray (the sweep's cluster backend test) and playwright with the system's
+# Chromium (the report's browser test). Best effort: without them those two tests skip.
+$(VENV)/.test-extras: $(VENV)/.installed
+	$(PY) -m pip install -q -e ".[dev,ray,browser]" || echo "ray/playwright not installed: their tests will skip"
+	@if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null; then \
+	  echo "installing chromium for the report's browser test"; \
+	  if [ "$$(id -u)" = 0 ]; then (apt-get update -qq && apt-get install -y -qq chromium) >/dev/null 2>&1; \
+	  else (sudo apt-get update -qq && sudo apt-get install -y -qq chromium) >/dev/null 2>&1; fi \
+	  || echo "chromium not installed: the browser test will skip"; \
+	fi
+	touch $@
+
+test: $(VENV)/.test-extras
 	$(VENV)/bin/pytest -q -p no:cacheprovider
+	$(VENV)/bin/nanoflie regress
+
+regress: $(VENV)/.installed
+	$(VENV)/bin/nanoflie regress
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

@@ -1,0 +1,500 @@
+"""Write one self-contained HTML page from run folders and sweep folders.
+
+A run folder is what ``nanoflie fly`` writes (``metrics.json``, ``ground_truth.tum``,
+``estimate.tum``, PNG figures); a sweep folder is what ``nanoflie sweep`` writes
+(``summary.json``). The page has, with every PNG embedded as base64:
+
+- per run, the 3-D and per-axis trajectory figures (thesis figs. 7.11-7.25): the run's own
+  PNGs, or drawn from its TUM files and the named scenario's mission when they are missing;
+- the hover table in the form of thesis Table 7.5 and the step tables of Tables 7.6-7.8;
+- the per-stage estimator timing (fig. 7.10) of runs whose ``metrics.json`` has
+  ``estimator.diagnostics`` (or its ``slam`` block) ``timing_ms``, ``stage_ms`` or
+  ``stage_ms_mean``: ``{stage: [ms per frame] | {"mean", "p50", "p95", "max"} | mean ms}``;
+- each sweep's table and a plot of hover RMSE against its first axis.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from nanoflie.errors import ScenarioError
+
+_AXES = ("x", "y", "z", "xyz")
+_STEP_KINDS = (("xy", "xy"), ("z_up", "+z"), ("z_down", "-z"))
+_STEP_ROWS = (
+    ("rise_time_s", "rise time [s]"),
+    ("overshoot_cm", "overshoot [cm]"),
+    ("convergence_s", "convergence [s]"),
+    ("steady_state_cm", "steady-state error [cm]"),
+)
+_OWN_FIGURES = ("hover_3d.png", "waypoints_3d.png", "axes.png")
+
+
+@dataclass
+class RunFolder:
+    path: Path
+    metrics: dict
+    scenario: Any | None  # nanoflie.scenario.Scenario, when it could be loaded
+    figures: dict[str, bytes] = field(default_factory=dict)  # caption -> PNG
+
+
+@dataclass
+class SweepFolder:
+    path: Path
+    summary: dict
+
+
+def classify(paths: list[Path]) -> tuple[list[Path], list[Path]]:
+    """Split folders into run folders and sweep folders; anything else is an input error."""
+    runs, sweeps = [], []
+    for p in paths:
+        if (p / "metrics.json").is_file():
+            runs.append(p)
+        elif (p / "summary.json").is_file():
+            sweeps.append(p)
+        else:
+            raise ScenarioError(
+                "not a run folder (metrics.json) nor a sweep folder (summary.json)", file=str(p)
+            )
+    return runs, sweeps
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(f"cannot read JSON: {exc}", file=str(path)) from exc
+    if not isinstance(data, dict):
+        raise ScenarioError("expected a JSON object", file=str(path))
+    return data
+
+
+def _scenario_of(run_dir: Path, name: str | None):
+    """The run's scenario: ``scenario.yaml`` in the folder, else the bundled one by name."""
+    from nanoflie.scenario import load_scenario
+
+    for ref in (run_dir / "scenario.yaml", name):
+        if ref is None or (isinstance(ref, Path) and not ref.is_file()):
+            continue
+        try:
+            return load_scenario(str(ref))
+        except ScenarioError:
+            continue
+    return None
+
+
+def load_run(path: Path) -> RunFolder:
+    metrics = _read_json(path / "metrics.json")
+    for key in ("scenario", "stable"):
+        if key not in metrics:
+            raise ScenarioError("missing in metrics.json", file=str(path), key=key)
+    run = RunFolder(path, metrics, _scenario_of(path, metrics.get("scenario")))
+    run.figures = run_figures(run)
+    return run
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _png(fn, *args, **kwargs) -> bytes:
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "f.png"
+        fn(out, *args, **kwargs)
+        return out.read_bytes()
+
+
+def run_figures(run: RunFolder) -> dict[str, bytes]:
+    """Trajectory figures (own PNGs first, else drawn), then the run's other PNGs, timing."""
+    figs: dict[str, bytes] = {}
+    own = {p.name: p for p in sorted(run.path.glob("*.png"))}
+    if any(name in own for name in _OWN_FIGURES):
+        for name in _OWN_FIGURES:
+            if name in own:
+                figs[name] = own[name].read_bytes()
+    else:
+        figs.update(_drawn_trajectory_figures(run))
+    for name, p in own.items():
+        if name not in figs:
+            figs[name] = p.read_bytes()
+    stages = _timing_lists(run.metrics)
+    if stages:
+        from nanoflie import figures
+
+        title = f"{run.metrics['scenario']}: per-stage time (fig. 7.10)"
+        figs["timing (drawn)"] = _png(figures.plot_timing_breakdown, stages, title=title)
+    return figs
+
+
+def _drawn_trajectory_figures(run: RunFolder) -> dict[str, bytes]:
+    import numpy as np
+
+    from nanoflie import figures
+    from nanoflie.flight import Timeline
+    from nanoflie.trajectory import read_tum
+
+    gt_path = run.path / "ground_truth.tum"
+    if run.scenario is None or not gt_path.is_file():
+        return {}
+    gt = read_tum(gt_path)
+    if len(gt) < 2:
+        return {}
+    sc = run.scenario
+    tl = Timeline.from_scenario(sc, np.array(sc.world.start_p, dtype=float))
+    ref = np.array([tl.goal(t).p_BinW for t in gt.t])
+    rec = np.array([tl.record_kind(t) for t in gt.t])
+    est = read_tum(run.path / "estimate.tum") if (run.path / "estimate.tum").is_file() else None
+    name = run.metrics["scenario"]
+    out: dict[str, bytes] = {}
+    hover = rec == "hover"
+    if hover.any():
+        rmse = (run.metrics.get("hover") or {}).get("rmse_cm", {}).get("xyz")
+        out["hover_3d (drawn)"] = _png(
+            figures.plot_hover_3d, gt.p[hover], ref[hover], title=name, rmse_cm=rmse
+        )
+    if (rec == "steps").any():
+        goals = np.array([s[2] for s in tl.segments])
+        out["waypoints_3d (drawn)"] = _png(
+            figures.plot_waypoints_3d, gt.p[rec != "none"], goals, title=name
+        )
+    sel = rec != "none" if (rec != "none").any() else np.ones(len(gt), bool)
+    t_sel = gt.t[sel]
+    p_est = t_est = None
+    if est is not None and len(est) > 0:
+        keep = (est.t >= t_sel[0]) & (est.t <= t_sel[-1])
+        p_est, t_est = (est.p[keep], est.t[keep]) if keep.any() else (None, None)
+    out["axes (drawn)"] = _png(
+        figures.plot_axes, t_sel, gt.p[sel], ref[sel], p_est=p_est, t_est=t_est, title=name
+    )
+    return out
+
+
+def _timing(metrics: dict) -> dict | None:
+    """Per-stage times: ``{stage: [ms per frame] | {"p50", "p95", "max", "mean"} | mean ms}``."""
+    diag = (metrics.get("estimator") or {}).get("diagnostics") or {}
+    for block in (diag, diag.get("slam") or {}):
+        for key in ("timing_ms", "stage_ms", "stage_ms_mean"):
+            timing = block.get(key) if isinstance(block, dict) else None
+            if isinstance(timing, dict) and timing:
+                return timing
+    return None
+
+
+def _timing_lists(metrics: dict) -> dict[str, list[float]] | None:
+    timing = _timing(metrics)
+    if not timing or not all(isinstance(v, list) and v for v in timing.values()):
+        return None
+    return {str(k): [float(x) for x in v if x is not None] for k, v in timing.items()}
+
+
+def _timing_summary(values: Any) -> dict[str, float | None]:
+    if isinstance(values, dict):
+        return {k: values.get(k) for k in ("mean", "p50", "p95", "max")}
+    if isinstance(values, (int, float)):
+        return {"mean": float(values), "p50": None, "p95": None, "max": None}
+    from nanoflie.metrics import frame_time_stats
+
+    vals = [float(v) for v in values if v is not None]
+    return {"mean": sum(vals) / len(vals) if vals else None, **frame_time_stats(vals)}
+
+
+def timing_bars(timing: dict, title: str) -> bytes:
+    """Mean time per stage as horizontal bars (fig. 7.10 when only means are logged)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    names = list(timing)
+    means = [_timing_summary(timing[n])["mean"] or 0.0 for n in names]
+    fig = Figure(figsize=(6.4, 0.6 + 0.35 * len(names)), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.barh(names[::-1], means[::-1], color="#1f77b4")
+    ax.set_xlabel("mean time per frame [ms]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3, axis="x")
+    fig.tight_layout()
+    return _savefig(fig)
+
+
+def _savefig(fig) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def sweep_figure(summary: dict) -> bytes | None:
+    """Hover RMSE (mean +/- std over seeds) against the first axis, one line per other setting."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    axes = summary.get("axes") or []
+    rows = summary.get("rows") or []
+    if not axes or not rows:
+        return None
+    first, rest = axes[0], axes[1:]
+    fig = Figure(figsize=(6.4, 4.0), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r["point"][k] for k in rest), []).append(r)
+    for key, group in groups.items():
+        xs = [g["point"][first] for g in group]
+        ys = [g["rmse_cm"]["xyz"]["mean"] for g in group]
+        es = [g["rmse_cm"]["xyz"]["std"] or 0.0 for g in group]
+        if not all(isinstance(x, (int, float)) for x in xs):
+            xs = list(range(len(xs)))
+        ys = [math.nan if y is None else y for y in ys]
+        label = ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in zip(rest, key, strict=True))
+        line = ax.errorbar(xs, ys, yerr=es, marker="o", ms=4, capsize=3, label=label or "hover")
+        for x, y, g in zip(xs, ys, group, strict=True):
+            if g["stable_fraction"] is not None and g["stable_fraction"] < 1.0:
+                ax.plot([x], [y], marker="x", ms=10, color=line[0].get_color())
+    limit = (summary.get("sweep") or {}).get("unstable_rmse_cm")
+    if limit:
+        ax.axhline(limit, color="#888888", ls="--", lw=1, label=f"unstable at {limit:g} cm")
+    ax.set_xlabel(first.rsplit(".", 1)[-1])
+    ax.set_ylabel("hover RMSE xyz [cm]")
+    ax.set_title(f"{(summary.get('sweep') or {}).get('name', 'sweep')} (x: not all seeds stable)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _savefig(fig)
+
+
+# ----------------------------------------------------------------------------- HTML
+
+_CSS = """
+body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1400px}
+h1{margin-bottom:4px} h2{border-bottom:1px solid #ccc;padding-bottom:4px;margin-top:32px}
+table{border-collapse:collapse;margin:8px 0 16px;font-size:13px}
+th,td{border:1px solid #ccc;padding:3px 8px;text-align:right} th{background:#f3f3f3}
+td.l,th.l{text-align:left} .bad{color:#b00;font-weight:600} .note{color:#666;font-size:12px}
+.figs{display:flex;flex-wrap:wrap;gap:12px} figure{margin:0}
+figure img{width:560px;max-width:100%;border:1px solid #ddd}
+figcaption{font-size:12px;color:#555}
+"""
+
+
+def _e(x: Any) -> str:
+    return html.escape(str(x))
+
+
+def _num(v: Any, nd: int = 1) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return _e(v)
+
+
+def _img(png: bytes, caption: str) -> str:
+    data = base64.b64encode(png).decode("ascii")
+    return (
+        f'<figure><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{_e(caption)}</figcaption></figure>"
+    )
+
+
+def _source_columns(sc) -> list[str]:
+    """Pose source, lag [ms], rate [Hz], noise [cm per axis] (mocap only)."""
+    if sc is None:
+        return ["-", "-", "-", "-"]
+    kind = sc.pose_source.kind
+    if kind in ("mocap", "truth"):
+        m = sc.pose_source.mocap
+        return [kind, f"{1000 * m.lag_s:g}", f"{m.rate_hz:g}", f"{100 * m.noise_std_m:g}"]
+    return [kind, "-", "-", "-"]
+
+
+def hover_table(runs: list[RunFolder]) -> str:
+    head = (
+        "<tr><th class=l rowspan=2>run</th><th class=l rowspan=2>pose source</th>"
+        "<th rowspan=2>lag [ms]</th><th rowspan=2>rate [Hz]</th><th rowspan=2>noise [cm]</th>"
+        "<th colspan=4>RMSE [cm]</th><th colspan=4>max [cm]</th><th rowspan=2>window [s]</th>"
+        "</tr><tr>" + "".join(f"<th>{a}</th>" for a in _AXES * 2) + "</tr>"
+    )
+    body = []
+    for r in runs:
+        h = r.metrics.get("hover")
+        if not h:
+            continue
+        cells = [f"<td class=l>{_e(r.path.name)}</td>"]
+        src = _source_columns(r.scenario)
+        cells.append(f"<td class=l>{_e(src[0])}</td>")
+        cells += [f"<td>{_e(v)}</td>" for v in src[1:]]
+        cells += [f"<td>{_num(h['rmse_cm'].get(a))}</td>" for a in _AXES]
+        if r.metrics.get("stable"):
+            cells += [f"<td>{_num(h['max_cm'].get(a))}</td>" for a in _AXES]
+        else:
+            why = r.metrics.get("failure") or "unstable"
+            cells.append(f"<td colspan=4 class='l bad'>out of control: {_e(why)}</td>")
+        cells.append(f"<td>{_num(h.get('window_s'))}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    if not body:
+        return ""
+    return (
+        "<h2>Hover (thesis Table 7.5)</h2><table>" + head + "".join(body) + "</table>"
+        "<p class=note>Error between the reference and the ground truth over the hover window. "
+        "Pose-source settings come from the scenario named in metrics.json (a scenario.yaml "
+        "in the run folder wins); noise is the per-axis standard deviation.</p>"
+    )
+
+
+def step_tables(runs: list[RunFolder]) -> str:
+    parts = []
+    for r in runs:
+        w = r.metrics.get("waypoints")
+        if not w:
+            continue
+        head = "<tr><th class=l></th>" + "".join(f"<th>{lbl}</th>" for _, lbl in _STEP_KINDS)
+        rows = [head + "</tr>"]
+        for key, label in _STEP_ROWS:
+            vals = w.get(key) or {}
+            nd = 2 if key.endswith("_s") else 1
+            rows.append(
+                f"<tr><td class=l>{label}</td>"
+                + "".join(f"<td>{_num(vals.get(k), nd)}</td>" for k, _ in _STEP_KINDS)
+                + "</tr>"
+            )
+        count = w.get("count") or {}
+        reached = w.get("reached") or {}
+        rows.append(
+            "<tr><td class=l>steps (reached)</td>"
+            + "".join(
+                f"<td>{_e(count.get(k, '-'))} ({_e(reached.get(k, '-'))})</td>"
+                for k, _ in _STEP_KINDS
+            )
+            + "</tr>"
+        )
+        src = _source_columns(r.scenario)[0]
+        parts.append(f"<h3>{_e(r.path.name)} ({_e(src)})</h3><table>{''.join(rows)}</table>")
+    if not parts:
+        return ""
+    return (
+        "<h2>Steps (thesis Tables 7.6-7.8)</h2>" + "".join(parts) + "<p class=note>Means per "
+        "step kind (thesis sec. 5.2.1): rise time to under 10 % of the initial error, overshoot "
+        "past the goal, convergence into the band after the rise.</p>"
+    )
+
+
+def timing_section(runs: list[RunFolder]) -> str:
+    parts = []
+    for r in runs:
+        timing = _timing(r.metrics)
+        if not timing:
+            continue
+        cols = ("mean", "p50", "p95", "max")
+        rows = ["<tr><th class=l>stage</th>" + "".join(f"<th>{c} [ms]</th>" for c in cols)]
+        rows[0] += "</tr>"
+        for stage, values in timing.items():
+            summ = _timing_summary(values)
+            rows.append(
+                f"<tr><td class=l>{_e(stage)}</td>"
+                + "".join(f"<td>{_num(summ.get(k), 2)}</td>" for k in cols)
+                + "</tr>"
+            )
+        fig = r.figures.get("timing (drawn)") or timing_bars(timing, r.metrics["scenario"])
+        parts.append(
+            f"<h3>{_e(r.path.name)}</h3><table>{''.join(rows)}</table>"
+            + _img(fig, "per-stage time (fig. 7.10)")
+        )
+    return "<h2>Estimator timing (thesis fig. 7.10)</h2>" + "".join(parts) if parts else ""
+
+
+def sweep_section(sweep: SweepFolder) -> str:
+    from nanoflie.sweep import TABLE_COLUMNS
+
+    s = sweep.summary
+    spec = s.get("sweep") or {}
+    axes = s.get("axes") or []
+    head = "".join(f"<th>{_e(a.rsplit('.', 1)[-1])}</th>" for a in axes)
+    head += "".join(f"<th>{_e(h)}</th>" for _, h in TABLE_COLUMNS)
+    rows = [f"<tr>{head}</tr>"]
+    for r in s.get("rows") or []:
+        vals = {
+            "n": r["n"],
+            "stable_fraction": r["stable_fraction"],
+            "rmse_xyz_mean": r["rmse_cm"]["xyz"]["mean"],
+            "rmse_xyz_std": r["rmse_cm"]["xyz"]["std"],
+            "rmse_x_mean": r["rmse_cm"]["x"]["mean"],
+            "rmse_y_mean": r["rmse_cm"]["y"]["mean"],
+            "rmse_z_mean": r["rmse_cm"]["z"]["mean"],
+            "max_xyz_mean": r["max_xyz_cm"]["mean"],
+        }
+        bad = r["stable_fraction"] is not None and r["stable_fraction"] < 1.0
+        cells = "".join(f"<td>{_e(r['point'][a])}</td>" for a in axes)
+        cells += "".join(
+            f"<td{' class=bad' if bad and k == 'stable_fraction' else ''}>"
+            f"{_num(vals[k], 2 if k == 'stable_fraction' else 1)}</td>"
+            for k, _ in TABLE_COLUMNS
+        )
+        rows.append(f"<tr>{cells}</tr>")
+    fig = sweep_figure(s)
+    title = f"Sweep {spec.get('name', sweep.path.name)}: {spec.get('scenario', '')}"
+    return (
+        f"<h2>{_e(title)}</h2><p class=note>seeds {_e(spec.get('seeds'))}; RMSE and max in cm, "
+        f"means over seeds; stable: fraction of seeds in control with a 3-D RMSE under "
+        f"{_e(spec.get('unstable_rmse_cm'))} cm.</p><table>{''.join(rows)}</table>"
+        + (_img(fig, "hover RMSE against " + axes[0]) if fig else "")
+    )
+
+
+def build_html(runs: list[RunFolder], sweeps: list[SweepFolder], title: str) -> str:
+    parts = [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(title)}</title>"
+        f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"
+        f"<p class=note>{len(runs)} run(s), {len(sweeps)} sweep(s)</p>"
+    ]
+    parts.append(hover_table(runs))
+    parts.append(step_tables(runs))
+    parts.append(timing_section(runs))
+    for sw in sweeps:
+        parts.append(sweep_section(sw))
+    if runs:
+        parts.append("<h2>Trajectories (thesis figs. 7.11-7.25)</h2>")
+    for r in runs:
+        state = "stable" if r.metrics.get("stable") else "UNSTABLE"
+        parts.append(
+            f"<h3>{_e(r.path.name)}: {_e(r.metrics['scenario'])}, seed "
+            f"{_e(r.metrics.get('seed'))}, {state}</h3><div class=figs>"
+        )
+        for caption, png in r.figures.items():
+            if caption != "timing (drawn)":
+                parts.append(_img(png, caption))
+        parts.append("</div>")
+    parts.append("</body></html>\n")
+    return "".join(parts)
+
+
+def write_report(paths: list[Path], out: Path, title: str = "nanoflie report") -> Path:
+    run_dirs, sweep_dirs = classify(paths)
+    runs = [load_run(p) for p in run_dirs]
+    sweeps = [SweepFolder(p, _read_json(p / "summary.json")) for p in sweep_dirs]
+    if out.suffix.lower() not in (".html", ".htm"):
+        out = out / "report.html"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(build_html(runs, sweeps, title))
+    return out
+
+
+def add_arguments(p) -> None:
+    p.add_argument("dirs", nargs="+", type=Path, metavar="RUN_DIR", help="run or sweep folders")
+    p.add_argument(
+        "--out", type=Path, default=Path("report.html"), help="HTML file, or a folder for it"
+    )
+    p.add_argument("--title", default="nanoflie report")
+
+
+def run(args) -> int:
+    out = write_report(list(args.dirs), args.out, args.title)
+    print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB)")
+    return 0
