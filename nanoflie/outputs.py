@@ -109,9 +109,29 @@ def write_outputs(result: FlightResult, out_dir: Path, with_figures: bool = True
     gt, est = trajectories(result)
     write_tum(out_dir / "ground_truth.tum", gt)
     write_tum(out_dir / "estimate.tum", est)
+    write_scenario(result.scenario, out_dir / "scenario.yaml")
     if with_figures:
         write_figures(result, out_dir, metrics)
     return metrics
+
+
+def write_scenario(sc, path: Path) -> Path:
+    """The resolved scenario (defaults and ``--set`` overrides applied): reloads to the same."""
+    import yaml
+
+    from nanoflie.config import to_dict
+
+    def plain(x):  # YAML-safe types, floats kept exact
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        if isinstance(x, np.generic):
+            return x.item()
+        return x
+
+    path.write_text(yaml.safe_dump(plain(to_dict(sc)), sort_keys=False))
+    return path
 
 
 def write_figures(result: FlightResult, out_dir: Path, metrics: dict) -> list[Path]:

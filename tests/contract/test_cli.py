@@ -105,3 +105,14 @@ def test_every_subcommand_answers_help(cmd, capsys):
         main([cmd, "--help"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.strip()
+
+
+def test_fly_writes_the_resolved_scenario(tmp_path):
+    """``scenario.yaml`` in the run folder reloads to the scenario that flew, overrides included."""
+    from nanoflie.scenario import load_scenario
+
+    out = tmp_path / "run"
+    args = ["fly", "hover_mocap", "--duration", "1.5", "--quiet", "--no-figures", "--out", str(out)]
+    assert main([*args, "--set", "controller.thesis_pid.kp_xy_deg_m=21"]) == 0
+    flown = load_scenario(str(out / "scenario.yaml"))
+    assert flown == load_scenario("hover_mocap", ["controller.thesis_pid.kp_xy_deg_m=21"])
