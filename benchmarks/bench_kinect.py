@@ -1,14 +1,18 @@
 """Kinect benchmark: ms per frame for the noise model, rendering and the tracker.
 
 ``bench_kinect(n)`` returns a dict of figures; ``python benchmarks/bench_kinect.py [N]`` prints
-it as JSON. It measures and asserts nothing (budgets in DESIGN.md: depth frame <= 10 ms, tracker
-<= 3 ms). Rendering uses ``nanoflie.models.build_world`` with a ceiling Kinect when available,
-otherwise a small scene of its own.
+it as JSON. ``depth_frame_ms`` is the sensor's whole frame (``KinectRig.render``: render plus
+noise, from the raw depth buffer); ``render_ms`` and ``noise_ms`` time the parts separately
+(the noise-free render in metres, then ``apply_kinect_noise`` on it). It measures and asserts
+nothing (budgets in DESIGN.md: depth frame <= 10 ms, tracker <= 3 ms). Rendering uses
+``nanoflie.models.build_world`` with a ceiling Kinect when available, otherwise a small scene of
+its own.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from typing import Any
@@ -20,6 +24,8 @@ from nanoflie.estimation.kinect import (
     BackgroundOptions,
     Detector,
     DetectorOptions,
+    KinectTracker,
+    KinectTrackerOptions,
 )
 from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions, add_kinect, apply_kinect_noise
 
@@ -71,9 +77,15 @@ def bench_kinect(n: int = 100) -> dict[str, Any]:
     mujoco.mj_forward(model, data)
     rig = KinectRig(model, "kinect", KinectRigOptions(), rng)
     out["world"] = source
-    out["render_ms"] = _time(lambda: rig.render_true(data), max(5, n // 4))
+    out["budget_ms"] = 10.0
+    # the sensor: a noisy depth frame as the simulator makes it (render and noise together),
+    # then its parts: the noise-free render (linear metres) and the noise model on it
+    out["depth_frame_ms"] = _time(lambda: rig.render(data), n)
+    out["render_ms"] = _time(lambda: rig.render_true(data), max(5, n // 2))
     truth = rig.render_true(data)
     out["noise_ms"] = _time(lambda: apply_kinect_noise(truth, rng), n)
+    out["geoms_drawn"] = int(rig._view.scene.ngeom - rig._view.culled_last)
+    out["geoms_culled"] = int(rig._view.culled_last)
 
     bg = np.where(np.isfinite(truth), truth, np.nan).astype(np.float32)
     model_bg = BackgroundModel(BackgroundOptions(n_frames=10))
@@ -89,7 +101,22 @@ def bench_kinect(n: int = 100) -> dict[str, Any]:
         it = iter(range(10**9))
         out[f"tracker_ms_downsample{s}"] = _time(
             lambda det=det, it=it: det.detect(frames[next(it) % len(frames)], B), n)
+    # the whole tracker as a flight runs it: detection, tracking filter and poses (mode "both")
+    from nanoflie.messages import DepthFrame
+
+    tr = KinectTracker(KinectTrackerOptions(mode="both", background=BackgroundOptions(n_frames=10)))
+    for i in range(10):
+        tr.feed(DepthFrame(i / 30, i / 30 + 0.02, apply_kinect_noise(bg, rng)))
+    seq = iter(range(10, 10**9))
+
+    def feed() -> None:
+        i = next(seq)
+        tr.feed(DepthFrame(i / 30, i / 30 + 0.02, frames[i % len(frames)]))
+
+    out["tracker_feed_ms"] = _time(feed, n)
+    out["tracker_budget_ms"] = 3.0
     rig.close()
+    out["load_avg_1min_after"] = round(os.getloadavg()[0], 2)
     return out
 
 

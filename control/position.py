@@ -24,7 +24,7 @@ from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 
 @dataclass(frozen=True)
 class ThesisPidOptions:
-    kp_xy_deg_m: float = bounded(26.0, 0.0, 200.0)
+    kp_xy_deg_m: float = bounded(21.0, 0.0, 200.0)
     ki_xy_deg_ms: float = bounded(0.0, 0.0, 200.0, "the thesis used PD (no integral)")
     kd_xy_deg_s_m: float = bounded(14.0, 0.0, 200.0)
     i_limit_xy_m_s: float = bounded(1.0, 0.0, 100.0)

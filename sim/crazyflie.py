@@ -144,6 +144,8 @@ class SimCrazyflie:
         self._gyro_adr = world.gyro_adr
         self._acc_adr = world.acc_adr
         self._body = world.vehicle_body
+        self._force_body = world.vehicle_force_body
+        self._rotor_arm_m = world.rotor_arm_m
         self._qadr = world.qpos_adr
         self._vadr = world.qvel_adr
         self.gyro_deg = [0.0, 0.0, 0.0]
@@ -324,14 +326,18 @@ class SimCrazyflie:
             if self.options.disturbance.enabled
             else 0.0
         )
-        xf = d.xfrc_applied[self._body]
+        xf = d.xfrc_applied[self._force_body]
         xf[0] = R[0] * fx + R[1] * fy + R[2] * fz - c * rx
         xf[1] = R[3] * fx + R[4] * fy + R[5] * fz - c * ry
         xf[2] = R[6] * fx + R[7] * fy + R[8] * fz - c * rz
-        tq = dist.torque
-        xf[3] = R[0] * tq[0] + R[1] * tq[1] + R[2] * tq[2]
-        xf[4] = R[3] * tq[0] + R[4] * tq[1] + R[5] * tq[2]
-        xf[5] = R[6] * tq[0] + R[7] * tq[1] + R[8] * tq[2]
+        # Rotor drag acts in the rotor plane, h above the centre of mass: tau_B = (0, 0, h) x f_B.
+        h = self._rotor_arm_m
+        tx, ty, tz = dist.torque
+        tx -= h * fy
+        ty += h * fx
+        xf[3] = R[0] * tx + R[1] * ty + R[2] * tz
+        xf[4] = R[3] * tx + R[4] * ty + R[5] * tz
+        xf[5] = R[6] * tx + R[7] * ty + R[8] * tz
         z = d.qpos[qa + 2] - self.world.rotor_height_offset
         self._ground_gain = ground_effect_gain(z, ao)
         self.battery.update(self.rotor_thrust, self.dt * self._aero_div)

@@ -57,6 +57,11 @@ class World:
         self.vehicle_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body_name)
         if self.vehicle_body < 0:
             raise RuntimeError(f"vehicle body {body_name!r} not found in the compiled world")
+        # External forces (drag, wind, disturbance torques) go on the body that carries the
+        # mass: MuJoCo applies xfrc_applied at a body's xipos, and the massless free-joint root
+        # gets an ipos equal to its spawn position, which would add a lever arm of that length.
+        sub = [b for b in range(m.nbody) if self._in_subtree(m, b, self.vehicle_body)]
+        self.vehicle_force_body = max(sub, key=lambda b: float(m.body_mass[b]))
         jnt = m.body_jntadr[self.vehicle_body]
         self.qpos_adr = int(m.jnt_qposadr[jnt])
         self.qvel_adr = int(m.jnt_dofadr[jnt])
@@ -75,7 +80,19 @@ class World:
         )
         # Height of the rotor plane above the floor = body z + offset; the gain needs z_rotor.
         self.rotor_height_offset = -self.rotor_height_offset
+        # Height of the rotor plane above the centre of mass, in the body frame (rotor drag).
+        self.rotor_arm_m = float(
+            self.data.site_xpos[rotor_site][2] - self.data.xipos[self.vehicle_force_body][2]
+        )
         self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
+
+    @staticmethod
+    def _in_subtree(m: mujoco.MjModel, body: int, root: int) -> bool:
+        while body > 0:
+            if body == root:
+                return True
+            body = int(m.body_parentid[body])
+        return body == root
 
     def set_vehicle_mass(self, mass_kg: float) -> None:
         """Scale the vehicle's mass and inertia (e.g. the camera payload taken off)."""

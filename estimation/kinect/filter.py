@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from nanoflie.config import bounded
 
@@ -76,7 +76,8 @@ class PositionFilter:
 
     def __init__(self, opts: FilterOptions | None = None) -> None:
         self.opts = opts or FilterOptions()
-        self.gate = float(chi2.ppf(self.opts.gate_probability, df=3))
+        # chi-square quantile with 3 dof: 2 P^-1(3/2, p) (scipy.stats costs 0.5 s to import)
+        self.gate = float(2.0 * gammaincinv(1.5, self.opts.gate_probability))
         self.state: FilterState | None = None
         self.t_last_update: float | None = None
         self.rejected = 0

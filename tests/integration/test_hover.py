@@ -63,3 +63,23 @@ def test_watchdog_cuts_motors_when_setpoints_stop():
     assert v.commander.watchdog_state == "levelled" and min(v.pwm) > 0
     v.step_until(t_last + 2.1)
     assert v.commander.watchdog_state == "shutdown" and max(v.pwm) == 0
+
+
+def test_take_off_away_from_the_origin_is_level():
+    """External forces act at the centre of mass: the spawn position must not add a lever arm
+    (it once did: a start at (0.5, -0.5) flipped the vehicle at take-off)."""
+    sc = load_scenario(
+        "hover_mocap",
+        [
+            "world.start_p=[0.5, -0.5, 0]",
+            "mission.takeoff.settle_s=4",
+            "mission.segments=[{goal: [0.5, -0.5, 1], duration_s: 4, record: hover}]",
+        ],
+    )
+    r = fly(sc, seed=0)
+    assert r.stable, r.failure
+    q = r.log.arrays()["q_gt"]
+    tilt = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1, 1)))
+    assert tilt.max() < 15.0
+    m = compute_metrics(r)
+    assert m["hover"]["rmse_cm"]["xyz"] < 12.0
