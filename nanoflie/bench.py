@@ -106,7 +106,7 @@ def run_benchmarks(which: str = "all", physics_seconds: float = 20.0) -> dict:
     if which in ("kinect", "all"):
         out["kinect"] = _optional("benchmarks.bench_kinect", "bench_kinect")
     if which in ("vislam", "all"):
-        out["vislam"] = {"available": False, "reason": "the VI-SLAM is not in this version yet"}
+        out["vislam"] = _optional("benchmarks.bench_vislam", "bench_vislam")
     if which in ("env", "all"):
         out["env"] = _optional("benchmarks.bench_env", "bench_env")
     return out

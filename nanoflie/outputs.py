@@ -75,8 +75,24 @@ def compute_metrics(result: FlightResult) -> dict:
         est_block.update(
             {"ate_rmse_cm": e["rmse_cm"], "ate_max_cm": e["max_cm"], "scale_error_pct": None}
         )
-    if result.source_diagnostics:
-        est_block["diagnostics"] = result.source_diagnostics
+    diag = result.source_diagnostics or {}
+    score = diag.get("score") if isinstance(diag, dict) else None
+    if score and "ate_se3" in score:
+        # The source scores its own estimator against the truth at each estimate's time (the
+        # VI-SLAM run open loop while mocap flies, or closed loop): report that, not the
+        # poses the controller happened to use.
+        est_block = {
+            "name": result.estimator_name,
+            "frames": int(score.get("poses", 0)),
+            "control_poses": len(est),
+            "ate_rmse_cm": score["ate_se3"]["rmse_cm"],
+            "ate_max_cm": score["ate_se3"]["max_cm"],
+            "ate_sim3_rmse_cm": score["ate_sim3"]["rmse_cm"],
+            "ate_unaligned_rmse_cm": score["ate_none"]["rmse_cm"],
+            "scale_error_pct": score.get("scale_error_pct"),
+        }
+    if diag:
+        est_block["diagnostics"] = diag
     out["estimator"] = est_block
     out["realtime_factor"] = float(result.realtime_factor)
     if result.flight_time_s is not None:

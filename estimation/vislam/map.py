@@ -1,0 +1,134 @@
+"""The SLAM map: keyframes and landmarks with two-way associations, and culling.
+
+A keyframe keeps its features (bearings in C, descriptors) and, per feature, the landmark id it
+observes (-1 for none). A landmark keeps its position in the SLAM frame S, a reference
+descriptor and the keyframes observing it (keyframe id -> feature index). Every change goes
+through :class:`SlamMap` so both sides stay consistent; the lock guards merges from the
+bundle-adjustment thread.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nanoflie.config import bounded
+
+
+@dataclass(frozen=True)
+class MapOptions:
+    """Culling of landmarks (ratio of frames found in to frames predicted in view)."""
+
+    cull_min_predicted: int = bounded(12, 1, 10000, "judge a landmark after this many frames")
+    cull_min_found_ratio: float = bounded(0.25, 0.0, 1.0)
+    cull_max_error_deg: float = bounded(1.0, 0.01, 90.0, "after BA, larger errors are culled")
+    max_keyframes: int = bounded(200, 2, 100000, "oldest keyframes are dropped beyond this")
+
+
+@dataclass
+class Keyframe:
+    id: int
+    t: float
+    R_CtoS: np.ndarray
+    p_CinS: np.ndarray
+    uv: np.ndarray
+    f_C: np.ndarray
+    desc: np.ndarray
+    landmark: np.ndarray  # (N,) int64, -1: none
+
+    def f_S(self) -> np.ndarray:
+        return self.f_C @ self.R_CtoS.T
+
+
+@dataclass
+class Landmark:
+    id: int
+    p_inS: np.ndarray
+    desc: np.ndarray  # (32,) uint8
+    observations: dict[int, int] = field(default_factory=dict)  # keyframe id -> feature index
+    predicted: int = 0
+    found: int = 0
+
+
+class SlamMap:
+    """Keyframes and landmarks."""
+
+    def __init__(self, options: MapOptions | None = None):
+        self.options = options or MapOptions()
+        self.keyframes: dict[int, Keyframe] = {}
+        self.landmarks: dict[int, Landmark] = {}
+        self.lock = threading.Lock()
+        self._next_kf = 0
+        self._next_lm = 0
+        self.culled = 0
+
+    def add_keyframe(self, t: float, R_CtoS: np.ndarray, p_CinS: np.ndarray, uv: np.ndarray,
+                     f_C: np.ndarray, desc: np.ndarray) -> Keyframe:
+        kf = Keyframe(self._next_kf, t, R_CtoS.copy(), np.asarray(p_CinS, float).copy(), uv,
+                      f_C, desc, np.full(len(f_C), -1, np.int64))
+        self.keyframes[kf.id] = kf
+        self._next_kf += 1
+        if len(self.keyframes) > self.options.max_keyframes:
+            self.remove_keyframe(min(self.keyframes))
+        return kf
+
+    def add_landmark(self, p_inS: np.ndarray, desc: np.ndarray) -> Landmark:
+        lm = Landmark(self._next_lm, np.asarray(p_inS, float).copy(), desc.copy())
+        self.landmarks[lm.id] = lm
+        self._next_lm += 1
+        return lm
+
+    def associate(self, kf: Keyframe, feature: int, landmark_id: int) -> None:
+        """Two-way link; replaces any landmark the feature observed before."""
+        old = int(kf.landmark[feature])
+        if old >= 0 and old in self.landmarks:
+            self.landmarks[old].observations.pop(kf.id, None)
+        lm = self.landmarks[landmark_id]
+        prev = lm.observations.get(kf.id)
+        if prev is not None and prev != feature:
+            kf.landmark[prev] = -1
+        kf.landmark[feature] = landmark_id
+        lm.observations[kf.id] = feature
+
+    def remove_landmark(self, landmark_id: int) -> None:
+        lm = self.landmarks.pop(landmark_id, None)
+        if lm is None:
+            return
+        for kf_id, feat in lm.observations.items():
+            kf = self.keyframes.get(kf_id)
+            if kf is not None and kf.landmark[feat] == landmark_id:
+                kf.landmark[feat] = -1
+
+    def remove_keyframe(self, kf_id: int) -> None:
+        kf = self.keyframes.pop(kf_id, None)
+        if kf is None:
+            return
+        for lm_id in kf.landmark[kf.landmark >= 0]:
+            lm = self.landmarks.get(int(lm_id))
+            if lm is not None:
+                lm.observations.pop(kf_id, None)
+                if not lm.observations:
+                    self.landmarks.pop(lm.id, None)
+
+    def recent_keyframes(self, n: int) -> list[Keyframe]:
+        ids = sorted(self.keyframes)[-n:]
+        return [self.keyframes[i] for i in ids]
+
+    def local_landmarks(self, keyframes: list[Keyframe]) -> list[int]:
+        ids: set[int] = set()
+        for kf in keyframes:
+            ids.update(int(i) for i in kf.landmark[kf.landmark >= 0])
+        return sorted(i for i in ids if i in self.landmarks)
+
+    def cull(self) -> int:
+        """Remove landmarks found in too few of the frames that predicted them."""
+        o = self.options
+        bad = [lm.id for lm in self.landmarks.values()
+               if lm.predicted >= o.cull_min_predicted
+               and lm.found < o.cull_min_found_ratio * lm.predicted]
+        for i in bad:
+            self.remove_landmark(i)
+        self.culled += len(bad)
+        return len(bad)
