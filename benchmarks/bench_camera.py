@@ -18,6 +18,7 @@ import json
 import os
 import time
 
+import cv2
 import mujoco
 import numpy as np
 from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions
@@ -64,8 +65,43 @@ def _scene() -> tuple[mujoco.MjModel, str, str]:
         return mujoco.MjModel.from_xml_string(FALLBACK_SCENE), "pal", "fallback textured room"
 
 
+def _stats(ms: list[float]) -> dict[str, float]:
+    arr = np.asarray(ms)
+    return {"p50": float(np.percentile(arr, 50)), "p95": float(np.percentile(arr, 95)),
+            "mean": float(arr.mean()), "max": float(arr.max())}
+
+
+def _frames(cam: PalCamera, model: mujoco.MjModel, data: mujoco.MjData,
+            n: int) -> tuple[list[float], list[float], list[float]]:
+    """Wall ms, CPU ms and chain ms of ``n`` frames after 3 warm-up frames."""
+    total, cpu, chain = [], [], []
+    for i in range(n + 3):
+        c0, t0 = time.process_time(), time.perf_counter()
+        older = cam.render_field(data, cam.options.older_parity)
+        if model.nq >= 7:
+            data.qpos[1] += 0.01 * (1 if i % 2 else -1)  # the vehicle moves between the fields
+            mujoco.mj_forward(model, data)
+        newer = cam.render_field(data, 1 - cam.options.older_parity)
+        t2 = time.perf_counter()
+        cam.compose(older, newer, t_capture=0.04 * i, thrust_frac=0.9, vbat_v=3.6, seq=i)
+        t3, c3 = time.perf_counter(), time.process_time()
+        if i >= 3:
+            total.append((t3 - t0) * 1e3)
+            cpu.append((c3 - c0) * 1e3)
+            chain.append((t3 - t2) * 1e3)
+    return total, cpu, chain
+
+
 def bench_camera(n_frames: int = 50, options: PalCameraOptions | None = None) -> dict:
-    """Time ``n_frames`` interlaced frames (after 3 warm-up frames); figures in ms."""
+    """Time ``n_frames`` interlaced frames (after 3 warm-up frames); figures in ms.
+
+    ``frame_ms`` is the whole frame as the simulator makes it (two ``render_field`` calls and
+    ``compose``). ``stages_ms`` splits it: per field the render (scene update, culling, draw and
+    read-back), the grey conversion and the fisheye remap; per frame the PAL chain (``compose``:
+    weave, noise, border, interference, corruption). ``cpu_ms`` is the process CPU time per frame
+    (all threads, the renderer's included), which the machine's other load inflates less.
+    ``variants`` times the same frames with ``mipmap="nearest"`` and with culling off.
+    """
     model, camera_name, scene = _scene()
     data = mujoco.MjData(model)
     if model.nq >= 7:  # lift the free-flying vehicle off the floor
@@ -77,25 +113,39 @@ def bench_camera(n_frames: int = 50, options: PalCameraOptions | None = None) ->
         corruption=CorruptionOptions(rate=0.2),
     )
     rng = np.random.default_rng(0)
-    total, render, chain = [], [], []
+    stages: dict[str, list[float]] = {"render": [], "grey": [], "remap": [], "chain": []}
     with PalCamera(model, camera_name, options, rng) as cam:
-        for i in range(n_frames + 3):
+
+        def field(parity: int, record: bool) -> np.ndarray:
             t0 = time.perf_counter()
-            older = cam.render_field(data, cam.options.older_parity)
-            if model.nq >= 7:
-                data.qpos[1] += 0.01  # the vehicle moves between the fields
-                mujoco.mj_forward(model, data)
+            raw = cam._render_raw(data)
             t1 = time.perf_counter()
-            newer = cam.render_field(data, 1 - cam.options.older_parity)
+            if not cam.options.colour:
+                raw = cv2.cvtColor(raw, cv2.COLOR_RGB2GRAY)
             t2 = time.perf_counter()
-            cam.compose(older, newer, t_capture=0.04 * i, thrust_frac=0.9, vbat_v=3.6, seq=i)
+            out = cam.remap.remap_field(raw, parity, bottom_up=True)
             t3 = time.perf_counter()
-            if i >= 3:
-                total.append((t3 - t0) * 1e3)
-                render.append((t1 - t0 + t2 - t1) * 1e3)
-                chain.append((t3 - t2) * 1e3)
+            if record:
+                stages["render"].append((t1 - t0) * 1e3)
+                stages["grey"].append((t2 - t1) * 1e3)
+                stages["remap"].append((t3 - t2) * 1e3)
+            return out
+
+        total, cpu, stages["chain"] = _frames(cam, model, data, n_frames)
+        # the same two fields again, stage by stage (not part of frame_ms)
+        for i in range(n_frames + 3):
+            field(cam.options.older_parity, i >= 3)
+            field(1 - cam.options.older_parity, i >= 3)
         view = cam.view
-    arr = np.array(total)
+        drawn = cam._renderer.scene.ngeom - cam._renderer.culled_last
+        hidden = int(cam._renderer.hidden.sum())
+        culled = cam._renderer.culled_last
+    variants = {}
+    for name, variant in (("mipmap_nearest", dataclasses.replace(options, mipmap="nearest")),
+                          ("no_culling", dataclasses.replace(options, cull=False))):
+        with PalCamera(model, camera_name, variant, np.random.default_rng(0)) as cam:
+            frame_ms, cpu_ms, _ = _frames(cam, model, data, max(10, n_frames // 2))
+        variants[name] = {"frame_ms": _stats(frame_ms), "cpu_ms": _stats(cpu_ms)}
     return {
         "scene": scene,
         "frames": n_frames,
@@ -103,10 +153,17 @@ def bench_camera(n_frames: int = 50, options: PalCameraOptions | None = None) ->
         "pinhole_per_field": [view.field_height, view.width],
         "pinhole_fovy_deg": round(view.fovy_deg, 2),
         "supersample": options.remap.supersample,
-        "frame_ms": {"p50": float(np.percentile(arr, 50)), "p95": float(np.percentile(arr, 95)),
-                     "mean": float(arr.mean()), "max": float(arr.max())},
-        "two_fields_render_remap_ms_mean": float(np.mean(render)),
-        "chain_ms_mean": float(np.mean(chain)),
+        "frame_ms": _stats(total),
+        "cpu_ms": _stats(cpu),
+        "stages_ms": {
+            "render_per_field": _stats(stages["render"]),
+            "grey_per_field": _stats(stages["grey"]),
+            "remap_per_field": _stats(stages["remap"]),
+            "chain_per_frame": _stats(stages["chain"]),
+        },
+        "geoms": {"drawn": int(drawn), "culled": int(culled),
+                  "never_visible": hidden},
+        "variants": variants,
         "budget_ms": 25.0,
         "load_avg_1min_after": round(os.getloadavg()[0], 2),
     }

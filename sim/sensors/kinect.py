@@ -32,6 +32,14 @@ thesis saw under the Qualisys IR strobes (sec. 7.2).
 Output: float32 metres with NaN where invalid (REP 118); :func:`to_uint16_mm` gives the ROS
 ``16UC1`` encoding with 0 where invalid.
 
+Speed (budget: 10 ms a depth frame, render and noise, on a 2-core CPU): the noise model works in
+preallocated float32 buffers with one OpenCV pass per step and uint8 masks; its Gaussian draws
+are windows of a pre-drawn table chosen by the Generator (:class:`_GaussianBank`), and the
+sigma and final division are 8-bit lookups. :class:`KinectRig` renders depth only (no lights or
+textures), culls the geoms outside the view, uses coarser built-in meshes where the depth image
+cannot tell (:func:`depth_tessellation`), and feeds the raw depth buffer straight to the noise
+model (the disparity is linear in it).
+
 Frames: the Kinect frame K follows OpenCV (x right, y down, z forward). A MuJoCo camera looks
 along its -z axis with y up, so ``R_KtoCam = diag(1, -1, -1)`` and
 ``R_KtoW = R_CamtoW @ diag(1, -1, -1)``. ``T_KtoW`` is a 4x4 homogeneous transform with
@@ -43,6 +51,7 @@ Kinect reports; the rendering test checks this on a floor plane.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Literal
@@ -50,7 +59,6 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 from nanoflie.estimation.kinect.intrinsics import KINECT_V1, KinectIntrinsics
-from scipy.special import ndtri
 
 from nanoflie.config import bounded
 from nanoflie.errors import FrameError, ScenarioError
@@ -59,8 +67,8 @@ from nanoflie.messages import DepthFrame
 __all__ = [
     "KINECT_V1", "KinectIntrinsics", "KinectNoiseOptions", "KinectNoiseModel", "KinectMount",
     "KinectRig", "KinectRigOptions", "add_kinect", "apply_kinect_noise", "from_uint16_mm",
-    "kinect_camera_xml_attrs", "kinect_mount", "nguyen_axial_sigma_m", "to_uint16_mm",
-    "T_KtoW_from_camera",
+    "depth_tessellation", "kinect_camera_xml_attrs", "kinect_mount", "nguyen_axial_sigma_m",
+    "to_uint16_mm", "T_KtoW_from_camera",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -115,37 +123,43 @@ def nguyen_axial_sigma_m(z: Any, opts: KinectNoiseOptions | None = None) -> np.n
     return o.nguyen_a_m + o.nguyen_b_m * (z_ - o.nguyen_z0_m) ** 2
 
 
-@lru_cache(maxsize=1)
-def _normal_lut8() -> np.ndarray:
-    """Inverse normal CDF at the 256 mid-quantiles, rescaled to unit variance.
+_ROUND_MAGIC = 12582912.0  # 1.5 * 2^23: x + it - it rounds a float32 x to an integer
 
-    Random bytes from the Generator looked up in this table (``cv2.LUT``) cost a tenth of
-    ``standard_normal``, which alone would take a third of the frame budget, and keep every
-    draw on the Generator passed in. The sum of two lookups over sqrt(2) reaches 4 sigma.
+
+class _GaussianBank:
+    """Standard-normal float32 frames, pre-drawn once; each draw is a random window and sign.
+
+    ``standard_normal`` for three 640x480 fields a frame takes about 4 ms of the 10 ms. The
+    bank is a fixed table (its own seed, like a lookup table); every per-frame choice (frame,
+    32 x 32 window offset, sign) comes from the Generator passed in, so a seed gives the same
+    frames. Per-pixel statistics are exact and pixels stay independent within a draw; two draws
+    repeat the same pattern with probability 1 / (2 * frames * 1024).
     """
-    lut = ndtri((np.arange(256) + 0.5) / 256.0)
-    return (lut / lut.std()).astype(np.float32)
+
+    PAD = 32
+    _SEED = 0x4B696E65  # a fixed table, not a stream: per-frame draws use the caller's rng
+
+    def __init__(self, shape: tuple[int, int], frames: int = 4) -> None:
+        self.shape = shape
+        table_rng = np.random.default_rng(self._SEED)
+        self._frames = table_rng.standard_normal(
+            (frames, shape[0] + self.PAD, shape[1] + self.PAD), dtype=np.float32)
+
+    def draw(self, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+        """(window view (H, W), sign +-1.0)."""
+        k, dy, dx, sign = rng.integers([0, 0, 0, 0], [len(self._frames), self.PAD, self.PAD, 2])
+        h, w = self.shape
+        return self._frames[k, dy:dy + h, dx:dx + w], (1.0 if sign else -1.0)
 
 
-def _normal8(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
-    """Approximately standard-normal float32 field (256 levels, tails to 2.9 sigma)."""
-    raw = np.frombuffer(rng.bytes(shape[0] * shape[1]), np.uint8).reshape(shape)
-    return cv2.LUT(raw, _normal_lut8())
-
-
-def _normal16(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
-    """Standard-normal float32 field from two 8-bit lookups (65536 levels, tails to 4 sigma)."""
-    a = _normal8(rng, shape)
-    a += _normal8(rng, shape)
-    a *= np.float32(1.0 / math.sqrt(2.0))
-    return a
-
-
-_LUT_PER_PX = 16.0
+@lru_cache(maxsize=4)
+def _gaussian_bank(shape: tuple[int, int]) -> _GaussianBank:
+    return _GaussianBank(shape)
 
 
 class KinectNoiseModel:
-    """Precomputed grids and kernels for one set of options; :meth:`apply` is the hot path."""
+    """Precomputed grids, tables and kernels for one set of options; :meth:`apply` is the hot
+    path. Masks are uint8 0/255 and every full-frame step is one OpenCV pass in float32."""
 
     def __init__(self, opts: KinectNoiseOptions) -> None:
         self.opts = opts
@@ -154,106 +168,156 @@ class KinectNoiseModel:
         u = np.arange(k.width, dtype=np.float32)
         v = np.arange(k.height, dtype=np.float32)
         self._map_u, self._map_v = np.meshgrid(u, v)
+        self._map_v_flipped = np.ascontiguousarray(self._map_v[::-1])
         self._fb = np.float32(k.fb_px_m)
         self._window = cv2.getStructuringElement(cv2.MORPH_RECT, (opts.window_px, opts.window_px))
         # The widest possible shadow, in range: f b (1/z_min - 1/z_max), plus margin.
         self._shadow_len = int(math.ceil(k.fb_px_m * abs(opts.projector_x_m) / k.baseline_m
                                          * (1.0 / k.min_range_m - 1.0 / k.max_range_m))) + 2
         self._shadow_kernel = np.ones((1, self._shadow_len), np.uint8)
-        self._disp_min = np.float32(k.fb_px_m / k.max_range_m)
-        self._disp_max = np.float32(k.fb_px_m / k.min_range_m)
-        # sigma_d as a function of d, sampled every 1/_LUT_PER_PX px and read back with
-        # cv2.remap (linear interpolation): 3x faster than evaluating the model per pixel.
-        d_lut = np.arange(int(self._disp_max * _LUT_PER_PX) + 2, dtype=np.float32) / _LUT_PER_PX
-        self._sigma_lut = self._disparity_sigma_exact(d_lut).astype(np.float32).reshape(1, -1)
-        self._zeros = np.zeros(self._shape, np.float32)
+        self._disp_min = float(k.fb_px_m / k.max_range_m)
+        self._disp_max = float(k.fb_px_m / k.min_range_m)
+        # sigma_d(d) as a 256-entry table indexed by round(d * _lut_scale) (cv2.LUT, 8-bit): the
+        # in-range disparities span the table at about 0.2 px a step, where sigma_d changes by
+        # under 0.5 %; larger disparities (closer than the range) saturate at the last entry.
+        self._lut_scale = min(8.0, 254.0 / self._disp_max)
+        d_lut = np.arange(256, dtype=np.float32) / np.float32(self._lut_scale)
+        self._sigma_lut = self._disparity_sigma_exact(d_lut).astype(np.float32)
+        # final step: z = fb q / round(d q) where valid, NaN elsewhere (mask 0 -> NaN, 255 -> fb q)
+        q = float(opts.subpixel_steps)
+        self._numerator_lut = np.full(256, np.nan, np.float32)
+        self._numerator_lut[255] = self._fb * np.float32(q)
+        self._bank = _gaussian_bank(self._shape)
+        self._f = np.empty((4,) + self._shape, np.float32)
+        self._m = np.empty((3,) + self._shape, np.uint8)
+        self._lock = threading.Lock()
 
-    def disparity(self, depth_true_m: np.ndarray) -> np.ndarray:
-        """True disparity in px (f b / z); 0 where the input depth is invalid (NaN, inf, <= 0)."""
+    def _checked(self, depth_true_m: np.ndarray) -> np.ndarray:
         z = np.asarray(depth_true_m, dtype=np.float32)
         if z.shape != self._shape:
             raise FrameError(
                 f"Kinect depth must be {self._shape[0]}x{self._shape[1]} (H x W), got {z.shape}; "
                 "render at the Kinect resolution or pass matching KinectIntrinsics"
             )
-        with np.errstate(divide="ignore", invalid="ignore"):
-            d = self._fb / z
-        d[~(d > 0.0)] = 0.0  # NaN, -inf (z < 0) and 0 (z = inf)
-        d[np.isinf(d)] = 0.0  # z == 0
-        return d
-
-    def apply(self, depth_true_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        o = self.opts
-        d = self.disparity(depth_true_m)
-        if o.shift_sigma_px > 0.0:
-            su = _normal8(rng, self._shape)
-            sv = _normal8(rng, self._shape)
-            su *= np.float32(o.shift_sigma_px)
-            sv *= np.float32(o.shift_sigma_px)
-            su += self._map_u
-            sv += self._map_v
-            d = cv2.remap(d, su, sv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        valid = (d >= self._disp_min) & (d <= self._disp_max)
-        if o.window_px > 1:
-            spread = cv2.dilate(d, self._window) - cv2.erode(d, self._window)
-            consistent = (spread <= np.float32(o.window_tolerance_px)).view(np.uint8)
-            valid &= cv2.dilate(consistent, self._window).view(bool)
-        if o.projector_shadows and o.projector_x_m != 0.0:
-            valid &= ~self._shadow_mask(d)
-        if o.mocap_ir_interference:
-            valid &= ~self._ir_blobs(rng)
-        sigma_d = self._disparity_sigma(d)
-        if sigma_d is not None:
-            d = d + sigma_d * _normal16(rng, self._shape)
-        q = np.float32(o.subpixel_steps)
-        d = np.rint(d * q) / q
-        valid &= d > 0.0
-        with np.errstate(divide="ignore"):
-            z = self._fb / d
-        z[~valid] = np.nan
         return z
 
-    def _disparity_sigma(self, d: np.ndarray) -> np.ndarray | float | None:
+    def _disparity_into(self, z: np.ndarray, out: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.divide(self._fb, z, out=out)
+        # finite and positive (NaN, inf, 0 and negative depths fail); OpenCV's inRange is NaN-safe
+        cv2.inRange(out, 1e-30, 3e38, dst=ok)
+        np.copyto(out, 0.0, where=ok == 0)
+        return out
+
+    def disparity(self, depth_true_m: np.ndarray) -> np.ndarray:
+        """True disparity in px (f b / z); 0 where the input depth is invalid (NaN, inf, <= 0)."""
+        z = self._checked(depth_true_m)
+        return self._disparity_into(z, np.empty(self._shape, np.float32),
+                                    np.empty(self._shape, np.uint8))
+
+    def apply(self, depth_true_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The measured depth (float32 m, NaN invalid), a new array; see the module docstring."""
+        z = self._checked(depth_true_m)
+        with self._lock:  # the work buffers are shared by every user of these options
+            return self._apply(z, rng)
+
+    def apply_raw(self, w: np.ndarray, a: float, b: float,
+                  rng: np.random.Generator) -> np.ndarray:
+        """:meth:`apply` on a raw bottom-up OpenGL depth buffer ``w`` with z = b / (w + a).
+
+        The disparity f b / z = (f b / b) w + f b a / b is linear in ``w``, so this skips the
+        linearisation, the division and the row flip (folded into the shift maps).
+        """
+        w = self._checked(w)
+        with self._lock:
+            scale = float(self._fb) / float(b)
+            d = cv2.addWeighted(w, scale, w, 0.0, scale * float(a), dst=self._f[0])
+            return self._from_disparity(d, rng, bottom_up=True)
+
+    def _apply(self, z: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return self._from_disparity(self._disparity_into(z, self._f[0], self._m[0]), rng)
+
+    def _from_disparity(self, d: np.ndarray, rng: np.random.Generator,
+                        bottom_up: bool = False) -> np.ndarray:
         o = self.opts
-        if o.noise_model == "none":
-            return None
-        if o.noise_model == "constant":
-            return np.float32(o.disparity_sigma_px)
-        return cv2.remap(self._sigma_lut, d * np.float32(_LUT_PER_PX), self._zeros,
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        f, m = self._f, self._m  # float32 and uint8 (0/255) work buffers; d is f[0]
+        if o.shift_sigma_px > 0.0:
+            nu, su = self._bank.draw(rng)
+            nv, sv = self._bank.draw(rng)
+            cv2.scaleAdd(nu, su * o.shift_sigma_px, self._map_u, dst=f[1])
+            if bottom_up:  # top-down row v + shift is bottom-up row (H - 1 - v) - shift
+                cv2.scaleAdd(nv, -sv * o.shift_sigma_px, self._map_v_flipped, dst=f[2])
+            else:
+                cv2.scaleAdd(nv, sv * o.shift_sigma_px, self._map_v, dst=f[2])
+            d = cv2.remap(d, f[1], f[2], cv2.INTER_LINEAR, dst=f[3],
+                          borderMode=cv2.BORDER_REPLICATE)
+        elif bottom_up:
+            d = cv2.flip(d, 0, dst=f[3])
+        valid = cv2.inRange(d, self._disp_min, self._disp_max, dst=m[1])
+        if o.window_px > 1:
+            cv2.dilate(d, self._window, dst=f[1])
+            cv2.erode(d, self._window, dst=f[2])
+            cv2.subtract(f[1], f[2], dst=f[1])
+            cv2.compare(f[1], float(o.window_tolerance_px), cv2.CMP_LE, dst=m[0])
+            cv2.bitwise_and(valid, cv2.dilate(m[0], self._window, dst=m[2]), dst=valid)
+        if o.projector_shadows and o.projector_x_m != 0.0:
+            cv2.bitwise_and(valid, self._lit_mask(d, f[1], f[2], m[0]), dst=valid)
+        if o.mocap_ir_interference:
+            cv2.bitwise_and(valid, cv2.bitwise_not(self._ir_blobs(rng)), dst=valid)
+        if o.noise_model != "none":
+            noise, sign = self._bank.draw(rng)
+            if o.noise_model == "constant":
+                d = cv2.scaleAdd(noise, sign * o.disparity_sigma_px, d, dst=f[2])
+            else:
+                index = cv2.convertScaleAbs(d, alpha=self._lut_scale, dst=m[0])
+                sigma_d = cv2.LUT(index, self._sigma_lut, dst=f[1])
+                cv2.multiply(sigma_d, noise, dst=f[1], scale=sign)
+                d = cv2.add(d, f[1], dst=f[2])
+        # round(d q) by the float32 magic number 1.5 * 2^23 (exact for |d q| < 2^22; larger
+        # disparities are out of range and already invalid): two passes instead of np.rint's one
+        # slow one
+        dq = cv2.addWeighted(d, float(o.subpixel_steps), d, 0.0, _ROUND_MAGIC, dst=f[1])
+        cv2.subtract(dq, _ROUND_MAGIC, dst=dq)
+        cv2.bitwise_and(valid, cv2.compare(dq, 0.0, cv2.CMP_GT, dst=m[0]), dst=valid)
+        out = cv2.LUT(valid, self._numerator_lut)  # fb q where valid, NaN elsewhere
+        return cv2.divide(out, dq, dst=out)
 
     def _disparity_sigma_exact(self, d: np.ndarray) -> np.ndarray:
         o = self.opts
         # Total axial variance = Gaussian part + quantisation (step^2 / 12): draw the Gaussian
         # part so that the total follows Nguyen's sigma_z(z).
         with np.errstate(divide="ignore"):
-            z = self._fb / np.maximum(d, self._disp_min)
+            z = self._fb / np.maximum(d, np.float32(self._disp_min))
         dz0 = z - np.float32(o.nguyen_z0_m)
         sz = np.float32(o.nguyen_a_m) + np.float32(o.nguyen_b_m) * dz0 * dz0
         step = z * z / (np.float32(o.subpixel_steps) * self._fb)
         var = np.maximum(sz * sz - step * step / np.float32(12.0), 0.0)
         return np.sqrt(var) * d * d / self._fb  # dd = dz f b / z^2 = dz d^2 / (f b)
 
-    def _shadow_mask(self, d: np.ndarray) -> np.ndarray:
-        """Pixels the projector cannot light: a z-buffer test in projector columns per row.
+    def _lit_mask(self, d: np.ndarray, up: np.ndarray | None = None,
+                  m: np.ndarray | None = None, lit: np.ndarray | None = None) -> np.ndarray:
+        """uint8 255 where the projector lights the pixel: a z-buffer test in projector columns.
 
         Projector column of pixel u: u_p = u - d s, s = projector_x / baseline. With the projector
-        to the right (s > 0) pixel u is hidden when some pixel to its right maps to a smaller
+        to the right (s > 0) pixel u is in shadow when some pixel to its right maps to a smaller
         projector column (a nearer surface overlapping it from the projector's view).
         """
         o = self.opts
-        s = np.float32(o.projector_x_m / o.intrinsics.baseline_m)
-        up = self._map_u - d * s
-        tol = np.float32(o.shadow_tolerance_px)
+        s = float(o.projector_x_m / o.intrinsics.baseline_m)
+        up = cv2.scaleAdd(d, -s, self._map_u, dst=up)
+        tol = float(o.shadow_tolerance_px)
         n = self._shadow_len
         if s > 0:
             # running min over [u, u + n) (anchor at the left end of the kernel)
-            m = cv2.erode(up, self._shadow_kernel, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-            return up > m + tol
-        m = cv2.dilate(up, self._shadow_kernel, anchor=(n - 1, 0), borderType=cv2.BORDER_REPLICATE)
-        return up < m - tol
+            m = cv2.erode(up, self._shadow_kernel, dst=m, anchor=(0, 0),
+                          borderType=cv2.BORDER_REPLICATE)
+            return cv2.compare(cv2.subtract(up, m, dst=m), tol, cv2.CMP_LE, dst=lit)
+        m = cv2.dilate(up, self._shadow_kernel, dst=m, anchor=(n - 1, 0),
+                       borderType=cv2.BORDER_REPLICATE)
+        return cv2.compare(cv2.subtract(m, up, dst=m), tol, cv2.CMP_LE, dst=lit)
 
     def _ir_blobs(self, rng: np.random.Generator) -> np.ndarray:
+        """uint8 255 inside the random blobs of mocap IR strobes."""
         o = self.opts
         mask = np.zeros(self._shape, np.uint8)
         count = int(rng.poisson(o.ir_blobs_per_frame))
@@ -263,8 +327,8 @@ class KinectNoiseModel:
             vs = rng.integers(0, h, count)
             rs = rng.uniform(o.ir_blob_radius_px[0], o.ir_blob_radius_px[1], count)
             for u, v, r in zip(us, vs, rs, strict=True):
-                cv2.circle(mask, (int(u), int(v)), int(round(r)), 1, thickness=-1)
-        return mask.view(bool)
+                cv2.circle(mask, (int(u), int(v)), int(round(r)), 255, thickness=-1)
+        return mask
 
 
 @lru_cache(maxsize=8)
@@ -410,6 +474,16 @@ def add_kinect(
     return m
 
 
+def depth_tessellation(model: Any, intrinsics: KinectIntrinsics = KINECT_V1,
+                       tolerance_px: float = 0.25) -> tuple[int, int, int]:
+    """(numslices, numstacks, numquads) for a depth-only render at the Kinect's resolution:
+    :func:`nanoflie.sim.sensors.offscreen.depth_tessellation` at f and the minimum range."""
+    from nanoflie.sim.sensors.offscreen import depth_tessellation as tessellation
+
+    return tessellation(model, max(intrinsics.fx, intrinsics.fy), intrinsics.min_range_m,
+                        tolerance_px)
+
+
 @dataclass(frozen=True)
 class KinectRigOptions:
     """A rendered Kinect: noise, transport latency and whether to add noise at all."""
@@ -435,6 +509,7 @@ class KinectRig:
         rng: np.random.Generator | None = None,
     ) -> None:
         import mujoco
+        from nanoflie.sim.sensors.offscreen import OffscreenView  # loads the GL backend
 
         if isinstance(opts, KinectNoiseOptions):
             opts = KinectRigOptions(noise=opts)
@@ -459,8 +534,18 @@ class KinectRig:
                                 key="visual.global")
         self.cam_id = cam_id
         self.camera_name = camera_name
-        self._renderer = mujoco.Renderer(model, k.height, k.width)
-        self._renderer.enable_depth_rendering()
+        # depth only: segmentation-style drawing (no lights, textures, shadows or skybox)
+        flags = {mujoco.mjtRndFlag.mjRND_SEGMENT: True, mujoco.mjtRndFlag.mjRND_IDCOLOR: True,
+                 mujoco.mjtRndFlag.mjRND_SHADOW: False, mujoco.mjtRndFlag.mjRND_REFLECTION: False,
+                 mujoco.mjtRndFlag.mjRND_SKYBOX: False}
+        self._view = OffscreenView(model, cam_id, k.width, k.height, depth=True, offsamples=0,
+                                   tessellation=depth_tessellation(model, k), flags=flags)
+        # a symmetric pyramid around the (slightly off-centre) principal point, for culling
+        self._cull_frustum = (
+            float(model.vis.map.znear * model.stat.extent),
+            max(k.cx + 0.5, k.width - 0.5 - k.cx) / k.fx * 1.01,
+            max(k.cy + 0.5, k.height - 0.5 - k.cy) / k.fy * 1.01,
+        )
         self._seq = 0
 
     def T_KtoW(self, data: Any) -> np.ndarray:
@@ -469,17 +554,24 @@ class KinectRig:
                                   data.cam_xpos[self.cam_id])
 
     def render_true(self, data: Any) -> np.ndarray:
-        """Noise-free planar depth (m), NaN where nothing is in range of the far plane."""
-        self._renderer.update_scene(data, camera=self.cam_id)
-        z = np.asarray(self._renderer.render(), dtype=np.float32)
-        return z
+        """Noise-free planar depth (m, float32, a new array); the far plane where nothing is hit.
+
+        Geoms outside the view are culled first (the depth image does not change).
+        """
+        view = self._view
+        view.update(data, cull=view.frustum_cull(data, self.cam_id, *self._cull_frustum))
+        return cv2.flip(view.render(), 0)  # OpenGL rows are bottom-up
 
     def render(self, data: Any) -> DepthFrame:
-        z = self.render_true(data)
+        """A depth frame at ``data.time`` (float32 m, NaN invalid), noisy if add_noise."""
         if self.opts.add_noise:
             assert self.rng is not None
-            z = apply_kinect_noise(z, self.rng, self.opts.noise)
+            view = self._view
+            view.update(data, cull=view.frustum_cull(data, self.cam_id, *self._cull_frustum))
+            a, b = view.depth_coefficients()
+            z = _model_for(self.opts.noise).apply_raw(view.render(linear=False), a, b, self.rng)
         else:
+            z = self.render_true(data)
             k = self.intrinsics
             z = np.where((z >= k.min_range_m) & (z <= k.max_range_m), z, np.nan).astype(np.float32)
         t = float(data.time)
@@ -488,4 +580,4 @@ class KinectRig:
         return frame
 
     def close(self) -> None:
-        self._renderer.close()
+        self._view.close()

@@ -5,13 +5,22 @@ then :meth:`PalCamera.compose`, which weaves the fields and adds the artefacts o
 camera (FACTS.md "Analog PAL chain"): sensor noise, the black border, motor interference
 (without the 5 V regulator), transmission corruption, the capture lag and frame drops.
 
-Rendering: each field renders an oversized pinhole view of the MJCF camera at half height with
-``mujoco.Renderer``, with the frustum set from the FOV model (the MJCF camera's ``fovy`` is not
-used, only its pose), a near plane of ``znear_m`` so the vehicle's own front motor mount stays in
-view (self-occlusion, thesis fig. 3.23), no shadows or reflections, no skybox (``skybox``), and
-MSAA off (``msaa_samples``), since the remap supersamples; see
-:mod:`nanoflie.sim.sensors.pal_remap`. Software rendering (Mesa llvmpipe) is fill-bound on
-textured rooms: the render is most of the camera's cost.
+Rendering: each field renders an oversized pinhole view of the MJCF camera at half height
+(:class:`~nanoflie.sim.sensors.offscreen.OffscreenView`), with the frustum set from the FOV model
+(the MJCF camera's ``fovy`` is not used, only its pose), a near plane of ``znear_m`` so the
+vehicle's own front motor mount stays in view (self-occlusion, thesis fig. 3.23), no shadows or
+reflections, no skybox (``skybox``), and MSAA off (``msaa_samples``), since the remap
+supersamples; see :mod:`nanoflie.sim.sensors.pal_remap`. With the black border on, the frustum
+covers only the active part of the sensor. The raw bottom-up OpenGL rows go straight into the
+remap (its maps are flipped once).
+
+Culling (``cull``): the vehicle's parts that move rigidly with the camera and that
+segmentation renders (four, shifted by +-1/4 px: twice the field resolution) show nowhere (rear
+motors, the parts above the board) are never drawn, and every frame the geoms whose bounding
+sphere lies outside the frustum are dropped. Neither changes the image. On Mesa's software
+renderer each render pays for the vertices of every drawn geom (a few ms for a textured room
+and a vehicle of 28-slice cylinders) plus the fill of its pixels (texturing is about a third);
+the two renders are most of the camera's cost.
 
 Frames: MuJoCo cameras look along -z with y up; the camera frame C of
 :meth:`PalCamera.intrinsics` is x right, y down, z forward: p_C = (x_cam, -y_cam, -z_cam).
@@ -33,6 +42,7 @@ import cv2  # noqa: E402
 import mujoco  # noqa: E402
 from nanoflie.estimation.camera_models import FovCamera, pal_fisheye_default  # noqa: E402
 from nanoflie.estimation.camera_yaml import load_camera_yaml  # noqa: E402
+from nanoflie.sim.sensors.offscreen import OffscreenView, rigid_with  # noqa: E402
 from nanoflie.sim.sensors.pal_chain import (  # noqa: E402
     BorderOptions,
     InterferenceOptions,
@@ -75,6 +85,10 @@ class PalCameraOptions:
     msaa_samples: int = bounded(0, 0, 16, doc="render multisampling (costs about 2x at 4)")
     geom_groups: tuple[int, ...] = (0, 1, 2)  # MuJoCo geom groups drawn (its viewer default)
     skybox: bool = False  # a closed room hides it, and on a software renderer it costs ~40 %
+    cull: bool = True  # skip geoms the camera cannot see (same image, less vertex work)
+    # texture minification: "linear" is MuJoCo's trilinear; "nearest" samples the nearest mip
+    # level only (about 10 % less CPU a frame on Mesa llvmpipe; PSNR 41 dB against "linear")
+    mipmap: Literal["linear", "nearest"] = "linear"
     remap: RemapOptions = field(default_factory=RemapOptions)
     noise: NoiseOptions = field(default_factory=NoiseOptions)
     border: BorderOptions = field(default_factory=BorderOptions)
@@ -85,6 +99,8 @@ class PalCameraOptions:
         bad = [g for g in self.geom_groups if not 0 <= g < mujoco.mjNGROUP]
         if bad:
             raise ValueError(f"geom_groups {bad} out of range; allowed: 0..{mujoco.mjNGROUP - 1}")
+        if self.mipmap not in ("linear", "nearest"):
+            raise ValueError(f"mipmap must be 'linear' or 'nearest', got {self.mipmap!r}")
 
     @property
     def older_parity(self) -> int:
@@ -131,11 +147,16 @@ class PalCamera:
         self.remap = FisheyeRemap(self._camera, self.options.remap,
                                   self._mask if use_border else None)
         self.view = self.remap.view
-        self._renderer = self._make_renderer(model, self.view.width, self.view.field_height)
         self._scene_option = mujoco.MjvOption()
         self._scene_option.geomgroup[:] = 0
         for group in self.options.geom_groups:
             self._scene_option.geomgroup[group] = 1
+        self._renderer = self._make_view(model, self.view.width, self.view.field_height)
+        if self.options.cull and self.options.msaa_samples == 0:  # (MSAA would blend the ids)
+            self._renderer.hidden = self._never_visible(model)
+        if self.options.mipmap != "linear":
+            self._renderer.set_mipmap_filter(nearest_level=True)
+        self._grey = np.empty((self.view.field_height, self.view.width), np.uint8)
         shape: tuple[int, ...] = (self._camera.height, self._camera.width)
         if self.options.colour:
             shape += (3,)
@@ -152,49 +173,85 @@ class PalCamera:
                                 key="model")
         return camera
 
-    def _make_renderer(self, model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-        # The offscreen buffer's size and samples come from the model when the context is made;
-        # set them for this renderer only, then restore the model.
-        vis = model.vis
-        saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples)
-        vis.global_.offwidth = max(saved[0], width)
-        vis.global_.offheight = max(saved[1], height)
-        vis.quality.offsamples = self.options.msaa_samples
+    def _make_view(self, model: mujoco.MjModel, width: int, height: int) -> OffscreenView:
+        flags = {mujoco.mjtRndFlag.mjRND_SHADOW: False,
+                 mujoco.mjtRndFlag.mjRND_REFLECTION: False,
+                 mujoco.mjtRndFlag.mjRND_SKYBOX: self.options.skybox}
+        return OffscreenView(model, self._cam_id, width, height,
+                             offsamples=self.options.msaa_samples,
+                             scene_option=self._scene_option, flags=flags)
+
+    @property
+    def _frustum(self) -> tuple[float, float, float]:
+        return self.options.znear_m, self.view.tan_half_x, self.view.tan_half_y
+
+    def _never_visible(self, model: mujoco.MjModel) -> np.ndarray:
+        """(ngeom,) bool: opaque geoms rigid with the camera that it never sees.
+
+        Only those geoms are drawn (transparent ones hidden, as they hide nothing), as
+        segmentations at the field resolution shifted by +-1/4 pixel in u and v (together a
+        sampling at twice the resolution); other geoms can only occlude more.
+        """
+        rigid = rigid_with(model, int(model.cam_bodyid[self._cam_id]))
+        mat = model.geom_matid
+        alpha = np.where(mat >= 0, model.mat_rgba[np.maximum(mat, 0), 3], 1.0)
+        opaque = (model.geom_rgba[:, 3] >= 1.0) & (alpha >= 1.0)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        view = self._renderer
+        flags = view.scene.flags.copy()
+        view.scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        view.scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        view.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        near, tan_x, tan_y = self._frustum
+        px_u, px_v = 2 * near * tan_x / view.width, 2 * near * tan_y / view.height
+        seen = np.zeros(model.ngeom, bool)
         try:
-            renderer = mujoco.Renderer(model, height=height, width=width)
+            for du in (-0.25, 0.25):
+                for dv in (-0.25, 0.25):
+                    view.update(data, self._frustum, ~(rigid & opaque))
+                    for cam in view.scene.camera:
+                        cam.frustum_center += du * px_u
+                        cam.frustum_top += dv * px_v
+                        cam.frustum_bottom += dv * px_v
+                    rgb = view.render().astype(np.int64)
+                    ids = np.unique(rgb[..., 0] + (rgb[..., 1] << 8) + (rgb[..., 2] << 16))
+                    segid_to_geom = {g.segid + 1: g.objid
+                                     for g in view.scene.geoms[: view.scene.ngeom]
+                                     if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.segid >= 0}
+                    for i in ids:
+                        if int(i) in segid_to_geom:
+                            seen[segid_to_geom[int(i)]] = True
         finally:
-            vis.global_.offwidth, vis.global_.offheight, vis.quality.offsamples = saved
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = self.options.skybox
-        return renderer
+            view.scene.flags[:] = flags
+        return rigid & opaque & ~seen
 
     def intrinsics(self) -> FovCamera:
         """The fisheye model of the frames (camera frame C: x right, y down, z forward)."""
         return self._camera
 
+    def _render_raw(self, data: mujoco.MjData) -> np.ndarray:
+        """The pinhole field render, bottom-up rows, in the renderer's own buffer."""
+        view = self._renderer
+        cull = None
+        if self.options.cull:
+            cull = view.frustum_cull(data, self._cam_id, *self._frustum)
+        view.update(data, self._frustum, cull)
+        return view.render()
+
     def render_pinhole(self, data: mujoco.MjData, height: int | None = None) -> np.ndarray:
-        """The oversized pinhole view (RGB), ``height`` rows (default: one field's)."""
+        """The oversized pinhole view (RGB, row 0 at the top), ``height`` rows (one field's)."""
         height = height or self.view.field_height
         if height != self._renderer.height:
             raise ValueError(f"this renderer makes {self._renderer.height} rows, not {height}")
-        self._renderer.update_scene(data, camera=self._cam_id, scene_option=self._scene_option)
-        near = self.options.znear_m
-        for cam in self._renderer.scene.camera:
-            cam.frustum_near = near
-            cam.frustum_center = 0.0
-            cam.frustum_width = near * self.view.tan_half_x
-            cam.frustum_top = near * self.view.tan_half_y
-            cam.frustum_bottom = -near * self.view.tan_half_y
-            cam.orthographic = 0
-        return self._renderer.render()
+        return self._render_raw(data)[::-1].copy()
 
     def render_field(self, data: mujoco.MjData, parity: int) -> np.ndarray:
         """Render field ``parity`` (0: even rows, 1: odd rows) as (288, 720[, 3]) uint8."""
-        pinhole = self.render_pinhole(data)
+        raw = self._render_raw(data)
         if not self.options.colour:
-            pinhole = cv2.cvtColor(pinhole, cv2.COLOR_RGB2GRAY)
-        return self.remap.remap_field(pinhole, parity)
+            raw = cv2.cvtColor(raw, cv2.COLOR_RGB2GRAY, dst=self._grey)
+        return self.remap.remap_field(raw, parity, bottom_up=True)
 
     def compose(self, older: np.ndarray, newer: np.ndarray, *, t_capture: float,
                 thrust_frac: float, vbat_v: float, seq: int) -> CameraFrame | None:

@@ -1,11 +1,13 @@
 """Fisheye images from a pinhole renderer: an oversized pinhole view remapped by the FOV model.
 
 The pinhole view is sized from the camera model: its half extents ``tan_half_x``/``tan_half_y``
-are the largest |x/z|, |y/z| over the fisheye image's outline (plus a margin of a few pixels), and
-its focal length is ``pinhole_scale`` times the fisheye's centre focal length
-``fx * 2 tan(omega/2) / omega``. For the thesis lens at ``pinhole_scale`` 0.55 this is 882 x 708
-px (354 rows per field) at a vertical FOV of about 119 deg (FACTS.md: about 1284x963 at 115 deg
-at full centre resolution). The centre is undersampled by 1/``pinhole_scale``, like the soft
+are the largest |x/z|, |y/z| over the outline of the fisheye image, or of its active part when
+the black border is on (plus a margin of a few pixels), and its focal length is
+``pinhole_scale`` times the fisheye's centre focal length ``fx * 2 tan(omega/2) / omega``. For
+the thesis lens at ``pinhole_scale`` 0.55 this is 882 x 708 px (354 rows per field) at a
+vertical FOV of about 119 deg for the whole image, and 728 x 596 px (298 rows, 110 deg) inside
+the default border, 30 % fewer pixels (FACTS.md: about 1284x963 at 115 deg at full centre
+resolution). The centre is undersampled by 1/``pinhole_scale``, like the soft
 image of the cheap lens and the analog link (about 5 MHz luma, some 500 px a line); 0.55 was
 chosen by measurement, as the largest that keeps a textured room near the 25 ms budget on the
 2-core software renderer (the render is fill-bound). The periphery is oversampled up to 5x
@@ -16,6 +18,9 @@ Per field: an interlaced field holds every other row, so it needs only half the 
 sampling. Each field renders the same pinhole frustum at half height (``field_height`` rows,
 non-square pixels), and its maps sample only that field's rows (v = 2 y_field + parity). Two
 fields then cost about one full frame.
+
+Renderers read OpenGL rows bottom-up: ``remap_field(..., bottom_up=True)`` uses maps with the
+rows flipped, so no flipped copy of the render is made.
 
 Pixel conventions: OpenCV (centre of the top-left pixel at (0, 0)), in both images. A pinhole
 pixel (col, row) of an image ``w`` x ``h`` looks along x/z = tan_half_x (2 (col + 0.5)/w - 1) and
@@ -87,9 +92,28 @@ def fisheye_outline(camera: FovCamera) -> np.ndarray:
     return np.concatenate([top, bottom, left, right])
 
 
-def pinhole_view_for(camera: FovCamera, options: RemapOptions) -> PinholeView:
-    """The smallest pinhole frustum (plus margin) that covers the whole fisheye image."""
-    bearings = camera.unproject(fisheye_outline(camera))
+def active_outline(active_mask: np.ndarray) -> np.ndarray:
+    """(N, 2) pixel coordinates of the corners of the active pixels on the mask's edge."""
+    mask = np.asarray(active_mask, bool)
+    if not mask.any():
+        raise ValueError("active_mask has no active pixel")
+    padded = np.pad(mask, 1)
+    inner = (padded[1:-1, 1:-1] & padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2]
+             & padded[1:-1, 2:])
+    vs, us = np.nonzero(mask & ~inner)
+    corners = [np.stack([us + du, vs + dv], 1) for du in (-0.5, 0.5) for dv in (-0.5, 0.5)]
+    return np.concatenate(corners).astype(float)
+
+
+def pinhole_view_for(camera: FovCamera, options: RemapOptions,
+                     active_mask: np.ndarray | None = None) -> PinholeView:
+    """The smallest pinhole frustum (plus margin) that covers the fisheye image.
+
+    With ``active_mask`` only the active pixels need covering: the black border hides the
+    outermost, most oversampled part of the view (30 % of the render for the default border).
+    """
+    outline = fisheye_outline(camera) if active_mask is None else active_outline(active_mask)
+    bearings = camera.unproject(outline)
     incidence = np.degrees(np.arccos(np.clip(bearings[:, 2], -1.0, 1.0)))
     if not np.all(np.isfinite(incidence)) or incidence.max() > options.max_incidence_deg:
         raise ValueError(
@@ -118,25 +142,30 @@ class FisheyeRemap:
                  active_mask: np.ndarray | None = None):
         self.camera = camera
         self.options = options or RemapOptions()
-        self.view = pinhole_view_for(camera, self.options)
         if active_mask is not None and active_mask.shape != (camera.height, camera.width):
             raise ValueError(f"active_mask must be {(camera.height, camera.width)}, got "
                              f"{active_mask.shape}")
+        self.view = pinhole_view_for(camera, self.options, active_mask)
         self.active_mask = active_mask
         self.field_shape = (camera.height // 2, camera.width)
         k = self.options.supersample
         self.grid_shape = (round(self.field_shape[0] * k), round(self.field_shape[1] * k))
-        self._field_maps = [self._maps(parity) for parity in (0, 1)]
+        # [bottom_up][parity]: bottom-up maps read OpenGL's rows directly (no flip copy)
+        self._field_maps = [[self._maps(parity, bottom_up) for parity in (0, 1)]
+                            for bottom_up in (False, True)]
         self._frame_maps: tuple[np.ndarray, np.ndarray] | None = None
 
     def _sample_grid(self, n_out: int, n_grid: int) -> np.ndarray:
         """Output-pixel coordinates of the supersampled grid's sample centres."""
         return (np.arange(n_grid) + 0.5) * n_out / n_grid - 0.5
 
-    def _maps_for(self, u: np.ndarray, v: np.ndarray, height: int) -> tuple[np.ndarray, ...]:
+    def _maps_for(self, u: np.ndarray, v: np.ndarray, height: int,
+                  bottom_up: bool = False) -> tuple[np.ndarray, ...]:
         bearings = self.camera.unproject(np.stack([u.ravel(), v.ravel()], 1))
         col, row = self.view.pixels(bearings, height)
         col, row = col.reshape(u.shape), row.reshape(u.shape)
+        if bottom_up:
+            row = (height - 1) - row
         if self.active_mask is not None:
             ui = np.clip(np.rint(u).astype(int), 0, self.camera.width - 1)
             vi = np.clip(np.rint(v).astype(int), 0, self.camera.height - 1)
@@ -145,11 +174,11 @@ class FisheyeRemap:
             row[inactive] = _OUTSIDE
         return cv2.convertMaps(col.astype(np.float32), row.astype(np.float32), cv2.CV_16SC2)
 
-    def _maps(self, parity: int) -> tuple[np.ndarray, ...]:
+    def _maps(self, parity: int, bottom_up: bool) -> tuple[np.ndarray, ...]:
         ys = self._sample_grid(self.field_shape[0], self.grid_shape[0])
         us = self._sample_grid(self.field_shape[1], self.grid_shape[1])
         u, y_field = np.meshgrid(us, ys)
-        return self._maps_for(u, 2.0 * y_field + parity, self.view.field_height)
+        return self._maps_for(u, 2.0 * y_field + parity, self.view.field_height, bottom_up)
 
     def _remap(self, src: np.ndarray, maps: tuple[np.ndarray, ...],
                out_shape: tuple[int, int]) -> np.ndarray:
@@ -159,12 +188,17 @@ class FisheyeRemap:
             out = cv2.resize(out, (out_shape[1], out_shape[0]), interpolation=cv2.INTER_AREA)
         return out
 
-    def remap_field(self, pinhole_field: np.ndarray, parity: int) -> np.ndarray:
-        """A half-height pinhole render (field_height x width) -> the 288-row fisheye field."""
+    def remap_field(self, pinhole_field: np.ndarray, parity: int,
+                    bottom_up: bool = False) -> np.ndarray:
+        """A half-height pinhole render (field_height x width) -> the 288-row fisheye field.
+
+        ``bottom_up``: the render's row 0 is the bottom of the view (as OpenGL reads it).
+        """
         expected = (self.view.field_height, self.view.width)
         if pinhole_field.shape[:2] != expected:
             raise ValueError(f"pinhole field must be {expected}, got {pinhole_field.shape[:2]}")
-        return self._remap(pinhole_field, self._field_maps[parity], self.field_shape)
+        return self._remap(pinhole_field, self._field_maps[bool(bottom_up)][parity],
+                           self.field_shape)
 
     def remap_frame(self, pinhole_frame: np.ndarray) -> np.ndarray:
         """A full-height pinhole render -> a progressive fisheye frame (for previews)."""

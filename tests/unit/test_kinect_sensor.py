@@ -247,3 +247,129 @@ def test_rig_rejects_wrong_camera() -> None:
         KinectRig(model, "plain", KinectRigOptions(add_noise=False))
     with pytest.raises(ScenarioError, match="no camera"):
         KinectRig(model, "kinect", KinectRigOptions(add_noise=False))
+
+
+def test_axial_std_against_depth_fits_nguyen() -> None:
+    """Measured std over 0.9..3.9 m: each within 15 %, and a fit of a + b (z - 0.4)^2 finds b."""
+    rng = np.random.default_rng(21)
+    depths = np.array([0.9, 1.4, 1.9, 2.4, 2.9, 3.4, 3.9])
+    stds = []
+    for z0 in depths:
+        frames = np.stack([apply_kinect_noise(wall(z0), rng)[60:420, 80:560] for _ in range(3)])
+        assert np.isfinite(frames).all()
+        stds.append(float(np.std(frames - z0)))
+    stds = np.array(stds)
+    expected = nguyen_axial_sigma_m(depths)
+    assert np.all(np.abs(stds / expected - 1.0) < 0.15), stds / expected
+    assert np.all(np.diff(stds) > 0)  # grows with depth
+    design = np.stack([np.ones_like(depths), (depths - 0.4) ** 2], 1)
+    (a, b), *_ = np.linalg.lstsq(design, stds, rcond=None)
+    assert abs(b / 0.0019 - 1.0) < 0.1 and abs(a - 0.0012) < 0.0006, (a, b)
+
+
+def _pillar_world():
+    """A table Kinect facing a wall 3.0 m away, a floor-to-ceiling pillar 1.5 m away."""
+    from dm_control import mjcf
+
+    root = mjcf.RootElement()
+    root.visual.quality.shadowsize = 0
+    root.worldbody.add("geom", type="plane", size=[6, 6, 0.1])
+    root.worldbody.add("geom", name="wall", type="box", size=[0.05, 6, 3], pos=[2.05, 0, 0])
+    root.worldbody.add("geom", name="pillar", type="box", size=[0.05, 0.1, 3],
+                       pos=[0.55, 0.0, 0.0])
+    add_kinect(root, "table")
+    return root
+
+
+def test_rendered_depth_edges_cast_projector_shadows() -> None:
+    """Holes f b (1/z_front - 1/z_back) wide on the pillar's -u side, none on its +u side."""
+    import mujoco
+
+    root = _pillar_world()
+    model = mujoco.MjModel.from_xml_string(root.to_xml_string())
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    rig = KinectRig(model, "kinect", KinectRigOptions(), np.random.default_rng(5))
+    truth = rig.render_true(data)
+    noisy = rig.render(data).depth_m
+    rig.close()
+    rows = slice(150, 330)
+    front = np.abs(truth[rows] - 1.5) < 1e-3
+    u_left = int(np.median(np.argmax(front, axis=1)))  # first pillar column
+    u_right = int(np.median(front.shape[1] - np.argmax(front[:, ::-1], axis=1)))
+    assert 40 < u_left < u_right < 600 and np.all(np.abs(truth[rows, u_left - 60] - 3.0) < 2e-3)
+    expected = FB * (1 / 1.5 - 1 / 3.0)  # 14.4 px
+    left, right = _hole_widths(noisy, rows, u_left, u_right)
+    assert abs(np.median(left) - expected) <= 2, (np.median(left), expected)
+    assert np.median(right) <= 2
+    assert np.isfinite(noisy[rows, u_left + 10 : u_right - 10]).mean() > 0.95  # the pillar
+    assert np.isfinite(noisy[rows, u_right + 10 : u_right + 60]).mean() > 0.95  # lit wall
+
+
+def test_render_matches_mujoco_renderer_and_raw_path_matches_apply() -> None:
+    """The lean depth view (culled, float32) equals mujoco.Renderer's; the raw-buffer noise
+    path of KinectRig.render equals apply_kinect_noise on the metric render."""
+    import mujoco
+
+    root = _pillar_world()
+    model = mujoco.MjModel.from_xml_string(root.to_xml_string())
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    rig = KinectRig(model, "kinect", KinectRigOptions(), np.random.default_rng(1))
+    reference = mujoco.Renderer(model, H, W)
+    reference.enable_depth_rendering()
+    reference.update_scene(data, camera="kinect")
+    expected = reference.render()
+    reference.close()
+    truth = rig.render_true(data)
+    assert rig._view.culled_last >= 1  # the housing behind the camera
+    assert np.max(np.abs(truth - expected)) < 1e-5
+    via_raw = rig.render(data).depth_m
+    rig.close()
+    via_apply = apply_kinect_noise(truth, np.random.default_rng(1))
+    same_valid = np.isfinite(via_raw) == np.isfinite(via_apply)
+    assert same_valid.mean() > 0.999
+    both = np.isfinite(via_raw) & np.isfinite(via_apply)
+    assert np.mean(via_raw[both] == via_apply[both]) > 0.99
+
+
+def test_coarser_depth_meshes_keep_the_vehicle_outline() -> None:
+    """The depth view's own tessellation (depth_tessellation) moves curved outlines by under
+    ~1/4 px: against mujoco.Renderer with the model's meshes, only outline pixels differ."""
+    import mujoco
+    from dm_control import mjcf
+    from nanoflie.models.vehicle import build_vehicle
+    from nanoflie.sim.sensors.kinect import depth_tessellation
+
+    root = mjcf.RootElement()
+    root.worldbody.add("geom", type="plane", size=[3, 3, 0.1])
+    root.worldbody.attach(build_vehicle("crazyflie1_camera")).add("freejoint")
+    add_kinect(root, "ceiling", height=1.0)  # the vehicle 1 m below: about 50 px across
+    model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    slices, stacks, quads = depth_tessellation(model)
+    q = model.vis.quality
+    assert slices < q.numslices and stacks < q.numstacks and quads == 1
+    rig = KinectRig(model, "kinect", KinectRigOptions(add_noise=False))
+    reference = mujoco.Renderer(model, H, W)
+    reference.enable_depth_rendering()
+    reference.update_scene(data, camera="kinect")
+    expected = reference.render()
+    reference.close()
+    z = rig.render_true(data)
+    rig.close()
+    vehicle = expected < 0.99  # the floor reads 1.0 m
+    assert vehicle.sum() > 500
+    differ = np.abs(z - expected) > 1e-3
+    assert differ.sum() < 0.03 * vehicle.sum(), (differ.sum(), vehicle.sum())
+    # every differing pixel lies on an outline: it has a neighbour of another depth
+    edge = cv2_edge(expected)
+    assert np.all(edge[differ])
+
+
+def cv2_edge(z: np.ndarray, step_m: float = 2e-3) -> np.ndarray:
+    import cv2
+
+    spread = cv2.dilate(z, np.ones((3, 3), np.uint8)) - cv2.erode(z, np.ones((3, 3), np.uint8))
+    return spread > step_m

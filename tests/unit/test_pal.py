@@ -283,3 +283,133 @@ def test_unknown_camera_name_is_a_scenario_error(scene) -> None:
     model = scene[0]
     with pytest.raises(ScenarioError, match="allowed: \\['pal'\\]"):
         PalCamera(model, "cf/pal", PalCameraOptions(), np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("older_field", ["even", "odd"])
+def test_field_order_puts_the_older_field_in_its_rows(scene, older_field: str) -> None:
+    model, data, _, _ = scene
+    cam = PalCamera(model, "pal", clean_options(PalCameraOptions(older_field=older_field)),
+                    np.random.default_rng(0))
+    p0, velocity = np.array([1.1, -0.45, 0.85]), np.array([0.0, 3.0, 0.8])
+    data.mocap_pos[0] = p0
+    mujoco.mj_forward(model, data)
+    older = cam.render_field(data, cam.options.older_parity)
+    data.mocap_pos[0] = p0 + velocity * cam.options.field_dt
+    mujoco.mj_forward(model, data)
+    newer = cam.render_field(data, 1 - cam.options.older_parity)
+    frame = cam.compose(older, newer, t_capture=0.02, thrust_frac=0.0, vbat_v=4.0, seq=0)
+    cam.close()
+    data.mocap_pos[0] = [-5.0, 0.0, 0.0]
+    mujoco.mj_forward(model, data)
+    uv0, _ = cam.intrinsics().project(camera_point_C(model, data, "pal", [p0]))
+    rows = frame.image[cam.options.older_parity::2]  # the older field's rows
+    blobs = _blobs(rows) * [1.0, 2.0] + [0.0, cam.options.older_parity]
+    assert np.min(np.linalg.norm(blobs - uv0, axis=1)) < 1.0  # the mover where it was 20 ms ago
+
+
+def test_border_frustum_keeps_the_geometry_and_shrinks_the_render(scene) -> None:
+    model, data, clean_cam, p_W = scene
+    opts = dataclasses.replace(
+        PalCameraOptions(), noise=NoiseOptions(enabled=False),
+        corruption=CorruptionOptions(enabled=False))  # border on, regulator on (no interference)
+    cam = PalCamera(model, "pal", opts, np.random.default_rng(0))
+    assert cam.view.width * cam.view.height < 0.8 * clean_cam.view.width * clean_cam.view.height
+    frame = cam.compose(cam.render_field(data, 0), cam.render_field(data, 1), t_capture=0.0,
+                        thrust_frac=0.0, vbat_v=4.0, seq=0)
+    cam.close()
+    expected, _ = cam.intrinsics().project(camera_point_C(model, data, "pal", p_W))
+    found = _blobs(frame.image)
+    assert len(found) == len(expected)  # every marker is inside the active area
+    dist = np.linalg.norm(found[:, None, :] - expected[None, :, :], axis=2)
+    assert dist.min(axis=0).max() < 1.0, dist.min(axis=0)
+    mask = border_mask(frame.image.shape, opts.border)
+    assert (frame.image[~mask] == 0).all()
+
+
+def test_rendered_frames_have_the_configured_snr() -> None:
+    """Two frames of the same rendered fields differ only by the sensor noise (SNR 50 dB)."""
+    model = mujoco.MjModel.from_xml_string(_TEXTURED_ROOM)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    for snr_db in (50.0, 44.0):
+        opts = dataclasses.replace(PalCameraOptions(), noise=NoiseOptions(snr_db=snr_db),
+                                   corruption=CorruptionOptions(enabled=False))
+        with PalCamera(model, "pal", opts, np.random.default_rng(3)) as cam:
+            older, newer = cam.render_field(data, 0), cam.render_field(data, 1)
+            a, b = (cam.compose(older, newer, t_capture=0.0, thrust_frac=0.0, vbat_v=4.0,
+                                seq=s).image.astype(float) for s in (0, 1))
+            clean = weave(older, newer).astype(float)
+        lit = (clean > 8) & (clean < 247)  # away from clipping (and the black border)
+        assert lit.mean() > 0.5 and clean[lit].std() > 10  # a textured, lit scene
+        sigma = np.std((a - b)[lit]) / np.sqrt(2.0)
+        assert abs(20 * np.log10(255.0 / sigma) - snr_db) < 0.3, sigma
+        assert abs(np.mean((a - clean)[lit])) < 0.05  # zero-mean
+
+
+def test_corrupted_frame_rate_follows_the_battery() -> None:
+    """Rate = clip(rate + rate_per_volt * (nominal - vbat), 0, rate_max), within 4 sigma."""
+    model = mujoco.MjModel.from_xml_string(_TEXTURED_ROOM)
+    corruption = CorruptionOptions(rate=0.02, rate_per_volt=0.25, vbat_nominal_v=4.0,
+                                   rate_max=0.2)
+    opts = dataclasses.replace(PalCameraOptions(), corruption=corruption,
+                               noise=NoiseOptions(enabled=False))
+    cam = PalCamera(model, "pal", opts, np.random.default_rng(9))
+    field = np.full(FIELD, 90, np.uint8)
+    n = 1200
+    for vbat, rate in ((4.1, 0.02), (3.6, 0.12), (3.0, 0.2)):
+        hits = 0
+        for seq in range(n):
+            frame = cam.compose(field, field, t_capture=0.0, thrust_frac=0.5, vbat_v=vbat, seq=seq)
+            assert frame is not None and frame.corrupt == cam.last_report.corruption.corrupt
+            hits += frame.corrupt
+        assert abs(hits - n * rate) < 4 * np.sqrt(n * rate * (1 - rate)), (vbat, hits / n)
+    cam.close()
+
+
+def test_culling_leaves_the_frame_unchanged() -> None:
+    """The vehicle's own hidden parts and the geoms outside the view are not drawn."""
+    from dm_control import mjcf
+    from nanoflie.models.vehicle import build_vehicle
+
+    root = mjcf.from_xml_string(_TEXTURED_ROOM.replace(
+        '<camera name="pal" pos="0 0 1" xyaxes="0 -1 0 0 0 1"/>', ""))
+    root.worldbody.attach(build_vehicle("crazyflie1_camera")).add("freejoint")
+    model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+    data = mujoco.MjData(model)
+    data.qpos[:3] = [0.3, -0.2, 1.0]
+    mujoco.mj_forward(model, data)
+    opts = clean_options(PalCameraOptions())
+    fast = PalCamera(model, "cf/pal", opts, np.random.default_rng(0))
+    slow = PalCamera(model, "cf/pal", dataclasses.replace(opts, cull=False),
+                     np.random.default_rng(0))
+    hidden = fast._renderer.hidden
+    names = [model.geom(i).name for i in np.nonzero(hidden)[0]]
+    assert hidden.sum() >= 4 and all(n.startswith("cf/") for n in names), names
+    for yaw in (0.0, 2.0):  # two headings: different walls in view
+        data.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        mujoco.mj_forward(model, data)
+        assert np.array_equal(fast.render_field(data, 0), slow.render_field(data, 0))
+        assert fast._renderer.culled_last > hidden.sum()  # also geoms outside the frustum
+    fast.close()
+    slow.close()
+
+
+_TEXTURED_ROOM = """
+<mujoco>
+  <visual><quality shadowsize="0"/></visual>
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" width="256" height="256" rgb1=".8 .7 .6"
+             rgb2=".3 .3 .35" mark="random" random="0.1" markrgb="1 1 1"/>
+    <material name="grid" texture="grid" texrepeat="6 6"/>
+  </asset>
+  <worldbody>
+    <light pos="0 0 2.5" dir="0 0 -1" castshadow="false"/>
+    <geom type="plane" size="4 4 0.1" material="grid"/>
+    <geom type="box" pos="2.5 0 1.2" size="0.05 4 1.2" material="grid"/>
+    <geom type="box" pos="0 2.5 1.2" size="4 0.05 1.2" material="grid"/>
+    <geom type="box" pos="0 -2.5 1.2" size="4 0.05 1.2" material="grid"/>
+    <geom type="box" pos="0 0 2.45" size="4 4 0.05" material="grid"/>
+    <camera name="pal" pos="0 0 1" xyaxes="0 -1 0 0 0 1"/>
+  </worldbody>
+</mujoco>
+"""
