@@ -20,61 +20,56 @@ def _machine() -> dict:
     }
 
 
-def bench_physics(seconds: float = 20.0) -> dict:
+def bench_physics(seconds: float = 20.0, repeats: int = 3) -> dict:
     """Physics plus the onboard stack (IMU, Mahony, attitude and rate PID, mixer, motors,
-    battery, aero, radio link, telemetry) at firmware rates, no rendering; then the same with
-    the host side (mocap and the thesis position controller) in the loop."""
-    from nanoflie.flight import fly, spawn_rngs
-    from nanoflie.messages import Setpoint
+    battery, aero, radio link, telemetry) at firmware rates, no rendering, during a real
+    closed-loop hover on motion capture; and the whole loop with the host side (mocap, the
+    thesis position controller, logging) included.
+
+    ``physics_firmware`` is the simulated time over the wall time spent inside the vehicle's
+    ``step_until`` (physics and firmware only). Each figure is the best of ``repeats`` flights,
+    the one least disturbed by other load; the load average is reported beside it.
+    """
+    from nanoflie.flight import fly
     from nanoflie.scenario import load_scenario
-    from nanoflie.sim.crazyflie import SimCrazyflie
-    from nanoflie.sim.world import World
 
     sc = load_scenario("hover_mocap")
-    mo = sc.vehicle.motors
-    world = World(
-        sc.vehicle.model, sc.world, motor_time_constant_s=mo.time_constant_s if mo.lag else None
-    )
-    vehicle = SimCrazyflie(world, sc.vehicle, spawn_rngs(0))
-    thrust = int(sc.controller.thesis_pid.hover_thrust_pwm)
-    vehicle.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
-    vehicle.step_until(0.5)
-    t_sim0 = vehicle.t
-    # Wall time, and the best of 1 s chunks (the least disturbed by other load on the machine).
-    chunks = []
-    w0 = time.perf_counter()
-    c0 = time.process_time()
-    while vehicle.t < t_sim0 + seconds:
-        wc = time.perf_counter()
-        t_chunk = vehicle.t
-        while vehicle.t < min(t_chunk + 1.0, t_sim0 + seconds) - 1e-9:
-            vehicle.send_setpoint(Setpoint(vehicle.t, 0.0, 0.0, 0.0, thrust))
-            vehicle.step_until(vehicle.t + 0.01)
-            vehicle.telemetry()
-        chunks.append((vehicle.t - t_chunk) / (time.perf_counter() - wc))
-    wall = time.perf_counter() - w0
-    cpu = time.process_time() - c0
-    steps = seconds / vehicle.dt
-    closed = fly(sc, duration_s=seconds)
+    runs = []
+    for _ in range(max(1, repeats)):
+        c0 = time.process_time()
+        r = fly(sc, duration_s=seconds)
+        cpu = time.process_time() - c0
+        v = r.vehicle
+        runs.append(
+            {
+                "sim_s": r.duration_s,
+                "steps": int(round(r.duration_s / v.dt)),
+                "step_wall_s": v.step_wall_s,
+                "loop_wall_s": r.wall_s,
+                "cpu_s": cpu,
+                "stable": r.stable,
+            }
+        )
+    best = min(runs, key=lambda x: x["step_wall_s"])
+    best_loop = min(runs, key=lambda x: x["loop_wall_s"])
     return {
-        "physics_dt_s": vehicle.dt,
+        "physics_dt_s": sc.world.physics_dt,
         "firmware": sc.vehicle.firmware,
-        "vehicle_only": {
-            "sim_s": seconds,
-            "wall_s": wall,
-            "steps_per_s": steps / wall,
-            "realtime_factor": seconds / wall,
-            "us_per_step": wall / steps * 1e6,
-            "cpu_s": cpu,
-            "realtime_factor_cpu": seconds / cpu,
-            "realtime_factor_best_1s": max(chunks),
-            "realtime_factor_median_1s": float(np.median(chunks)),
-            "load_average_1min": os.getloadavg()[0],
+        "scenario": sc.name,
+        "load_average_1min": os.getloadavg()[0],
+        "physics_firmware": {
+            "sim_s": best["sim_s"],
+            "wall_s": best["step_wall_s"],
+            "realtime_factor": best["sim_s"] / best["step_wall_s"],
+            "us_per_step": best["step_wall_s"] / best["steps"] * 1e6,
+            "realtime_factor_all_repeats": [x["sim_s"] / x["step_wall_s"] for x in runs],
         },
         "closed_loop_mocap": {
-            "sim_s": closed.duration_s,
-            "wall_s": closed.wall_s,
-            "realtime_factor": closed.realtime_factor,
+            "sim_s": best_loop["sim_s"],
+            "wall_s": best_loop["loop_wall_s"],
+            "realtime_factor": best_loop["sim_s"] / best_loop["loop_wall_s"],
+            "cpu_s": best_loop["cpu_s"],
+            "stable": all(x["stable"] for x in runs),
         },
     }
 

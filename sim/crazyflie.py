@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from time import perf_counter as _perf_counter
 from typing import Literal
 
 import mujoco
@@ -33,7 +34,7 @@ from nanoflie.sim.link import DelayLine, LinkOptions
 from nanoflie.sim.power import Battery, BatteryOptions, MotorOptions
 from nanoflie.sim.sensors.baro import BaroOptions, vehicle_barometer
 from nanoflie.sim.sensors.imu import ImuNoise, ImuOptions
-from nanoflie.sim.world import World
+from nanoflie.sim.world import ContactGate, World
 
 from nanoflie.config import bounded
 from nanoflie.messages import Attitude, Baro, ImuSample, MotorOutput, Setpoint
@@ -166,6 +167,8 @@ class SimCrazyflie:
         self.downlink.set_downlink_load(self.downlink_bytes_s)
         self.uplink.set_downlink_load(self.downlink_bytes_s)
         self.max_contact_speed = 0.0
+        self.step_wall_s = 0.0  # wall time spent in step_until (physics and firmware)
+        self._contact_gate = ContactGate(world) if world.options.contact_gate else None
         self.baro_source = vehicle_barometer(options.baro, rngs["baro"], self)
         mujoco.mj_forward(m, d)
 
@@ -199,6 +202,7 @@ class SimCrazyflie:
     # -- stepping -------------------------------------------------------------------------
     def step_until(self, t_end: float) -> None:
         """Advance physics and firmware to ``t_end`` (in whole physics steps)."""
+        w0 = _perf_counter()
         n = int(round((t_end - self.t) / self.dt))
         m, d = self.model, self.data
         step = mujoco.mj_step
@@ -219,6 +223,7 @@ class SimCrazyflie:
             k += 1
         self._step = k
         self.t = k * dt
+        self.step_wall_s += _perf_counter() - w0
 
     def _set_motors(self, pwm: tuple[int, int, int, int]) -> None:
         """Commanded rotor thrusts; the lag is the actuators' filterexact dynamics."""
@@ -248,9 +253,11 @@ class SimCrazyflie:
     def _firmware_tick(self, k: int, t: float) -> None:
         sd = self.data.sensordata.tolist()
         ga, aa = self._gyro_adr, self._acc_adr
-        gyro, acc = self.imu.apply(sd[ga : ga + 3], sd[aa : aa + 3], self._thrust_ratio)
-        gx, gy, gz = gyro[0] * RAD, gyro[1] * RAD, gyro[2] * RAD
-        ax, ay, az = acc[0] / G, acc[1] / G, acc[2] / G
+        gx, gy, gz, ax, ay, az = self.imu.apply6(
+            sd[ga], sd[ga + 1], sd[ga + 2], sd[aa], sd[aa + 1], sd[aa + 2], self._thrust_ratio
+        )
+        gx, gy, gz = gx * RAD, gy * RAD, gz * RAD
+        ax, ay, az = ax * _INV_G, ay * _INV_G, az * _INV_G
         cal = self.calibrator
         if not cal.calibrated:
             cal.add(gx, gy, gz)
@@ -342,6 +349,8 @@ class SimCrazyflie:
         self._ground_gain = ground_effect_gain(z, ao)
         self.battery.update(self.rotor_thrust, self.dt * self._aero_div)
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if self._contact_gate is not None:
+            self._contact_gate.update(t, d.qpos[qa : qa + 3], speed, self.dt * self._aero_div)
         if d.ncon > 0 and speed > self.max_contact_speed and t > 0.5:
             self.max_contact_speed = speed
         self._telemetry(t)
@@ -390,6 +399,7 @@ class SimCrazyflie:
 
 
 _OFF = (0, 0, 0, 0)
+_INV_G = 1.0 / G
 
 
 def _compensate(thrust: float, vbat: float) -> float:

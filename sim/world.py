@@ -18,6 +18,7 @@ class WorldOptions:
     start_p: tuple[float, float, float] = (0.0, 0.0, 0.0)
     start_yaw_deg: float = bounded(0.0, -180.0, 180.0)
     extras: tuple[str, ...] = field(default_factory=tuple)  # e.g. ("kinect_ceiling",)
+    contact_gate: bool = True  # skip collision detection while nothing is within reach
 
 
 class World:
@@ -109,3 +110,80 @@ class World:
         if i < 0:
             raise RuntimeError(f"{name!r} not found in the compiled world")
         return i
+
+
+class ContactGate:
+    """Skips MuJoCo's collision detection while the vehicle cannot be touching anything.
+
+    Collision detection costs about half of an airborne ``mj_step`` even when nothing is near.
+    The gate keeps the world's static collision geometry as half-spaces (planes) and boxes
+    (world-frame AABBs), and the vehicle as a bounding sphere. When the clearance between them
+    exceeds ``margin_m``, contacts are switched off until the vehicle could have closed the gap
+    at ``|v| + speed_margin_m_s``; then it checks again. No contact that could happen is
+    skipped, so the flight is the same as with contacts always on. Worlds with moving
+    collidable bodies (mocap clutter) keep contacts on.
+    """
+
+    def __init__(self, world: World, margin_m: float = 0.03, speed_margin_m_s: float = 3.0):
+        m, d = world.model, world.data
+        self.model = m
+        self.margin_m = margin_m
+        self.speed_margin_m_s = speed_margin_m_s
+        collide = (m.geom_contype | m.geom_conaffinity) > 0
+        body = m.geom_bodyid
+        vehicle = np.array([World._in_subtree(m, int(b), world.vehicle_body) for b in body])
+        others = collide & ~vehicle & (body != 0)
+        self.enabled = not bool(others.any())
+        static = np.flatnonzero(collide & (body == 0))
+        planes = static[m.geom_type[static] == mujoco.mjtGeom.mjGEOM_PLANE]
+        boxes = static[m.geom_type[static] != mujoco.mjtGeom.mjGEOM_PLANE]
+        self.plane_n = np.array([d.geom_xmat[g].reshape(3, 3)[:, 2] for g in planes]).reshape(-1, 3)
+        self.plane_p = np.array([d.geom_xpos[g] for g in planes]).reshape(-1, 3)
+        lo, hi = [], []
+        for g in boxes:
+            R = d.geom_xmat[g].reshape(3, 3)
+            c = d.geom_xpos[g] + R @ m.geom_aabb[g, :3]
+            h = np.abs(R) @ m.geom_aabb[g, 3:]
+            lo.append(c - h)
+            hi.append(c + h)
+        self.box_lo = np.array(lo).reshape(-1, 3)
+        self.box_hi = np.array(hi).reshape(-1, 3)
+        # Bounding sphere of the vehicle's collision geoms about its root body's origin.
+        xpos = d.xpos[world.vehicle_body]
+        vg = np.flatnonzero(collide & vehicle)
+        self.radius_m = float(
+            max((np.linalg.norm(d.geom_xpos[g] - xpos) + m.geom_rbound[g] for g in vg), default=0.1)
+        )
+        self._off = False
+        self._recheck_t = -1.0
+
+    def clearance(self, p: np.ndarray) -> float:
+        """Distance from ``p`` (the vehicle origin) to the nearest static collision geometry."""
+        best = np.inf
+        if len(self.plane_n):
+            best = float(np.min(np.einsum("ij,ij->i", self.plane_n, p - self.plane_p)))
+        if len(self.box_lo):
+            gap = np.maximum(np.maximum(self.box_lo - p, p - self.box_hi), 0.0)
+            best = min(best, float(np.sqrt(np.min(np.einsum("ij,ij->i", gap, gap)))))
+        return best
+
+    def update(self, t: float, p: np.ndarray, speed: float, period_s: float) -> None:
+        """Call every ``period_s`` with the vehicle origin and speed (m/s)."""
+        if not self.enabled or t < self._recheck_t:
+            return
+        free = self.clearance(p) - self.radius_m - self.margin_m
+        opt = self.model.opt
+        # Time the vehicle needs to close the gap at a bounded speed; the next check may come
+        # up to one period late, so that period is taken off (and the wait is capped, so the
+        # speed bound holds even under full acceleration).
+        horizon = free / (speed + self.speed_margin_m_s) - period_s
+        if horizon > 0.0:
+            if not self._off:
+                opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+                self._off = True
+            self._recheck_t = t + min(horizon, 0.1)
+        else:
+            if self._off:
+                opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+                self._off = False
+            self._recheck_t = t

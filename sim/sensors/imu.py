@@ -63,7 +63,18 @@ class ImuNoise:
         self, gyro: list[float], acc: list[float], thrust_ratio: float
     ) -> tuple[list[float], list[float]]:
         """``thrust_ratio`` is total thrust / hover thrust (0 with motors off)."""
-        n = self._row()
+        o = self.apply6(gyro[0], gyro[1], gyro[2], acc[0], acc[1], acc[2], thrust_ratio)
+        return [o[0], o[1], o[2]], [o[3], o[4], o[5]]
+
+    def apply6(
+        self, gx: float, gy: float, gz: float, ax: float, ay: float, az: float, thrust_ratio: float
+    ) -> tuple[float, float, float, float, float, float]:
+        """:meth:`apply` on six scalars (gyro rad/s, accelerometer m/s^2): the hot path."""
+        if self._i >= len(self._buf):
+            self._buf = self.rng.standard_normal((4096, 9)).tolist()
+            self._i = 0
+        n = self._buf[self._i]
+        self._i += 1
         gb, ab, w = self.gyro_bias, self.acc_bias, self._walk
         gb[0] += w * n[6]
         gb[1] += w * n[7]
@@ -71,10 +82,11 @@ class ImuNoise:
         vr = thrust_ratio if thrust_ratio > 0.0 else 0.0
         sg = math.hypot(self.gyro_sigma, self._vib_gyro * vr)
         sa = math.hypot(self.acc_sigma, self._vib_acc * vr)
-        g_out = [
-            gyro[0] + gb[0] + sg * n[0],
-            gyro[1] + gb[1] + sg * n[1],
-            gyro[2] + gb[2] + sg * n[2],
-        ]
-        a_out = [acc[0] + ab[0] + sa * n[3], acc[1] + ab[1] + sa * n[4], acc[2] + ab[2] + sa * n[5]]
-        return g_out, a_out
+        return (
+            gx + gb[0] + sg * n[0],
+            gy + gb[1] + sg * n[1],
+            gz + gb[2] + sg * n[2],
+            ax + ab[0] + sa * n[3],
+            ay + ab[1] + sa * n[4],
+            az + ab[2] + sa * n[5],
+        )
