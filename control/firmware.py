@@ -18,7 +18,6 @@ from typing import Literal
 
 from nanoflie.control.mixer import SaturationMode, mix_x
 from nanoflie.control.pid import (
-    INT16_MAX,
     DerivativeMode,
     PidGains,
     PidState,
@@ -174,56 +173,11 @@ class AttitudeRateController:
     def rate_update_mix(
         self, gyro_x: float, gyro_y: float, gyro_z: float, thrust: float
     ) -> tuple[int, int, int, int]:
-        """:meth:`rate_update` then :meth:`mix`, fused for the 500 Hz hot path (same result)."""
-        prof = self.profile
-        dt = 1.0 / prof.rate_hz
-        on_error = prof.derivative == "error"
-        sr, sp, sy = self._rate
-        r = _pid_inline(sr, self.roll_rate_desired, gyro_x, dt, prof.rate_roll, on_error)
-        p = _pid_inline(sp, self.pitch_rate_desired, -gyro_y, dt, prof.rate_pitch, on_error)
-        y = _pid_inline(sy, self.yaw_rate_desired, gyro_z, dt, prof.rate_yaw, on_error)
-        self.out_roll, self.out_pitch, self.out_yaw = r, p, y
-        return mix_x(thrust, r, p, -y, prof.saturation)
+        """:meth:`rate_update` then :meth:`mix` (the simulator's 500 Hz call)."""
+        self.rate_update(gyro_x, gyro_y, gyro_z)
+        return self.mix(thrust)
 
     def mix(self, thrust: float) -> tuple[int, int, int, int]:
         """Distribute power; control.yaw = -yaw output as the firmware does."""
         return mix_x(thrust, self.out_roll, self.out_pitch, -self.out_yaw, self.profile.saturation)
 
-
-def _pid_inline(
-    state: PidState, desired: float, measured: float, dt: float, g: PidGains, on_error: bool
-) -> float:
-    """:func:`pid_step` followed by :func:`saturate_int16`, in one call (the rate loop)."""
-    e = desired - measured
-    integ = state.integ + e * dt
-    lim = g.i_limit
-    if integ > lim:
-        integ = lim
-    elif integ < -lim:
-        integ = -lim
-    state.integ = integ
-    if on_error:
-        deriv = (e - state.prev_error) / dt
-    else:
-        deriv = -(measured - state.prev_measured) / dt if state.primed else 0.0
-    p = g.kp * e
-    i = g.ki * integ
-    d = g.kd * deriv
-    state.out_p = p
-    state.out_i = i
-    state.out_d = d
-    out = p + i + d
-    lim = g.output_limit
-    if lim > 0.0:
-        if out > lim:
-            out = lim
-        elif out < -lim:
-            out = -lim
-    state.prev_error = e
-    state.prev_measured = measured
-    state.primed = True
-    if out > INT16_MAX:
-        return INT16_MAX
-    if out < -INT16_MAX:
-        return -INT16_MAX
-    return float(int(out))
