@@ -149,6 +149,9 @@ class FlightResult:
     estimator_name: str
     vehicle: SimCrazyflie
     source_diagnostics: dict = field(default_factory=dict)
+    # The source's own estimator poses when it scores one apart from the poses it hands the
+    # controller (the VI-SLAM, run open loop or bootstrapped on mocap); None otherwise.
+    scored_estimates: list[PoseEstimate] | None = None
 
     @property
     def realtime_factor(self) -> float:
@@ -333,6 +336,9 @@ def fly(
             estimator_name=source.name,
             vehicle=vehicle,
             source_diagnostics=source.diagnostics(),
+            scored_estimates=(
+                source.scored_estimates() if hasattr(source, "scored_estimates") else None
+            ),
         )
     finally:
         source.close()

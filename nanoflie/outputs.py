@@ -35,7 +35,7 @@ def step_events(result: FlightResult) -> list[StepEvent]:
 def trajectories(result: FlightResult) -> tuple[Trajectory, Trajectory]:
     a = result.log.arrays()
     gt = Trajectory(a["t"], a["p_gt"], a["q_gt"])
-    est = result.log.estimates
+    est = result.log.estimates if result.scored_estimates is None else result.scored_estimates
     if est:
         t = np.array([e.t for e in est])
         order = np.argsort(t, kind="stable")
@@ -77,19 +77,21 @@ def compute_metrics(result: FlightResult) -> dict:
         )
     diag = result.source_diagnostics or {}
     score = diag.get("score") if isinstance(diag, dict) else None
-    if score and "ate_se3" in score:
-        # The source scores its own estimator against the truth at each estimate's time (the
-        # VI-SLAM run open loop while mocap flies, or closed loop): report that, not the
-        # poses the controller happened to use.
+    if result.scored_estimates is not None and len(est) >= 3:
+        # The source's own estimator (the VI-SLAM), scored from the files written beside the
+        # metrics, as evo does (`evo_ape tum ground_truth.tum estimate.tum [-a | -as]`).
+        se3 = ate(gt, est, align="se3", max_dt=0.01)
+        sim3 = ate(gt, est, align="sim3", max_dt=0.01)
         est_block = {
             "name": result.estimator_name,
-            "frames": int(score.get("poses", 0)),
-            "control_poses": len(est),
-            "ate_rmse_cm": score["ate_se3"]["rmse_cm"],
-            "ate_max_cm": score["ate_se3"]["max_cm"],
-            "ate_sim3_rmse_cm": score["ate_sim3"]["rmse_cm"],
-            "ate_unaligned_rmse_cm": score["ate_none"]["rmse_cm"],
-            "scale_error_pct": score.get("scale_error_pct"),
+            "frames": len(est),
+            "control_poses": len(result.log.estimates),
+            "ate_rmse_cm": se3["rmse_cm"],
+            "ate_max_cm": se3["max_cm"],
+            "ate_sim3_rmse_cm": sim3["rmse_cm"],
+            "ate_unaligned_rmse_cm": ate(gt, est, align="none", max_dt=0.01)["rmse_cm"],
+            "scale_error_pct": (score or {}).get("scale_error_pct"),
+            "scale_sim3": sim3["scale"],
         }
     if diag:
         est_block["diagnostics"] = diag

@@ -28,8 +28,8 @@ pose_source:
     tracker:
       background: {n_frames: 45}
       detector: {surface_to_centre_m: 0.016}   # top of the battery to the body origin
-      # predict 50 ms past arrival: the radio uplink and the motor response (sim: 72 ms lag)
-      filter: {output_lead_s: 0.05}
+      # predict 80 ms past arrival: the radio uplink (~6 ms) and the motor lag (72 ms)
+      filter: {output_lead_s: 0.08}
 controller:
   kind: thesis_pid
 mission:

@@ -171,6 +171,10 @@ class VislamFlightSource:
                     self.slam.feed_baro(ref, reference=True)
 
     # --- results ----------------------------------------------------------------------------
+    def scored_estimates(self) -> list[PoseEstimate]:
+        """The SLAM's own poses (not the bootstrap or mocap poses the controller may get)."""
+        return sorted(self.slam_poses, key=lambda p: p.t)
+
     def score(self) -> dict[str, Any]:
         """ATE of the SLAM poses against the truth at their capture times (cm)."""
         out: dict[str, Any] = {"poses": len(self.slam_poses)}
