@@ -3,7 +3,7 @@ SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PYTHON ?= python3
-SCENARIO ?= hover_mocap
+SCENARIO ?= hover_vislam
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
