@@ -84,7 +84,7 @@ def test_same_seed_same_rollout(source):
 
 
 def _table(doc: str, section: str) -> list[list[str]]:
-    body = doc.split(f"## {section}", 1)[1].split("\n    ## ", 1)[0]
+    body = re.split(r"\n\s*## ", doc.split(f"## {section}", 1)[1], maxsplit=1)[0]
     rows = []
     for line in body.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
