@@ -11,49 +11,24 @@ The link faults are in ``test_hil_faults.py``.
 from __future__ import annotations
 
 import json
-import os
-import socket
 import subprocess
 import sys
-import threading
 
 import numpy as np
 import pytest
 
 pytest.importorskip("cflib.crtp")
 
-from nanoflie.sim.crtp.server import SimServer  # noqa: E402
+
+from hil_common import (  # noqa: E402
+    SHORT_HOVER,
+    THESIS_MOCAP_RMSE_CM,
+    client_env,
+)
 
 from nanoflie.errors import ScenarioError  # noqa: E402
 from nanoflie.hil import HilOptions, stream_addresses  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
-
-SHORT_HOVER = [
-    "mission.takeoff.ramp_s=1.5",
-    "mission.takeoff.settle_s=1.5",
-    "mission.segments=[{goal: [0.0, 0.0, 1.0], duration_s: 2.0, record: hover}]",
-]
-THESIS_MOCAP_RMSE_CM = 7.0  # Table 7.5, MoCap row
-
-
-def free_port_triple() -> int:
-    """A port p with p, p + 100 and p + 101 free on loopback (CRTP, mocap, truth)."""
-    rng = np.random.default_rng(os.getpid())
-    for _ in range(50):
-        p = int(rng.integers(20000, 40000))
-        socks = []
-        try:
-            for q in (p, p + 100, p + 101):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", q))
-            return p
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port triple on loopback")
 
 
 def rows_by_entity(path) -> dict[str, int]:
@@ -64,29 +39,6 @@ def rows_by_entity(path) -> dict[str, int]:
     for chunk in RrdReader(path).stream().to_chunks():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
     return rows
-
-
-@pytest.fixture(scope="module")
-def server():
-    """One served vehicle for the module (the link-loss test stops it last)."""
-    srv = SimServer(load_scenario("hover_mocap"), port=free_port_triple()).start()
-    stop = threading.Event()
-    thread = threading.Thread(target=srv.run, args=(stop,), daemon=True)
-    thread.start()
-    srv.stop_event = stop
-    yield srv
-    stop.set()
-    thread.join(2.0)
-    srv.close()
-
-
-@pytest.fixture(scope="module")
-def home(tmp_path_factory) -> str:
-    return str(tmp_path_factory.mktemp("home"))  # a fresh cflib TOC cache, shared
-
-
-def client_env(home: str) -> dict[str, str]:
-    return dict(os.environ, HOME=home)
 
 
 def test_stream_addresses_follow_the_uri():

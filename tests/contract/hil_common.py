@@ -1,0 +1,39 @@
+"""Shared pieces of the hardware-in-the-loop contract tests: the short mission and free ports."""
+
+from __future__ import annotations
+
+import os
+import socket
+
+import numpy as np
+
+SHORT_HOVER = [
+    "mission.takeoff.ramp_s=1.5",
+    "mission.takeoff.settle_s=1.5",
+    "mission.segments=[{goal: [0.0, 0.0, 1.0], duration_s: 2.0, record: hover}]",
+]
+THESIS_MOCAP_RMSE_CM = 7.0  # Table 7.5, MoCap row
+
+
+def free_port_triple() -> int:
+    """A port p with p, p + 100 and p + 101 free on loopback (CRTP, mocap, truth)."""
+    rng = np.random.default_rng(os.getpid())
+    for _ in range(50):
+        p = int(rng.integers(20000, 40000))
+        socks = []
+        try:
+            for q in (p, p + 100, p + 101):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", q))
+            return p
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port triple on loopback")
+
+
+def client_env(home: str) -> dict[str, str]:
+    return dict(os.environ, HOME=home)
