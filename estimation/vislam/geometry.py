@@ -236,6 +236,32 @@ def relative_translation_errors(
     return epipolar_errors_batch(b0, r1, t)[0]
 
 
+def _huber_cost(e: np.ndarray, huber: float | None) -> tuple[float, np.ndarray]:
+    """Mean (Huber) cost of the residual norms ``e``, and the IRLS weights."""
+    if huber is None:
+        return float(np.mean(e * e)), np.ones_like(e)
+    rho = np.where(e <= huber, e * e, 2.0 * huber * e - huber * huber)
+    return float(np.mean(rho)), np.where(e <= huber, 1.0, huber / np.maximum(e, TINY))
+
+
+def _damped_step(H: np.ndarray, g: np.ndarray, mu: float, cost: float, trial):
+    """One Levenberg-Marquardt step: raise the damping until ``trial(delta)`` lowers the cost.
+
+    ``trial`` returns ``(cost, weights, state, tiny_step)``. Returns ``((cost, weights, state)
+    or None, mu, done)``; ``done`` when the step or the gain is negligible, or the damping gave
+    up.
+    """
+    while True:
+        delta = -np.linalg.solve(H + mu * np.diag(np.diag(H)), g)
+        cost_new, wts_new, state, tiny = trial(delta)
+        if cost_new <= cost:
+            done = bool(tiny) or cost - cost_new <= 1e-10 * cost
+            return (cost_new, wts_new, state), max(mu * 0.1, 1e-10), done
+        mu *= 10.0
+        if mu > 1e6:
+            return None, mu, True
+
+
 class RelativeRefinement(NamedTuple):
     """Refined relative rotation, unit translation, mean squared residual, iterations run."""
 
@@ -285,11 +311,7 @@ def refine_relative_pose(
         return R @ so3_exp(d[:3]), tn / np.linalg.norm(tn)
 
     def cost_of(res: np.ndarray) -> tuple[float, np.ndarray]:
-        e = np.abs(res)
-        if huber is None:
-            return float(np.mean(e * e)), np.ones_like(e)
-        rho = np.where(e <= huber, e * e, 2.0 * huber * e - huber * huber)
-        return float(np.mean(rho)), np.where(e <= huber, 1.0, huber / np.maximum(e, TINY))
+        return _huber_cost(np.abs(res), huber)
 
     res = _epipolar_residuals(b0, b1, R, t)
     cost, wts = cost_of(res)
@@ -305,21 +327,15 @@ def refine_relative_pose(
             ev = np.linalg.eigvalsh(H)
             if not np.all(np.isfinite(ev)) or ev[0] <= 1e-10 * max(ev[-1], TINY):
                 return None
-        done = False
-        while True:
-            delta = -np.linalg.solve(H + mu * np.diag(np.diag(H)), g)
+
+        def trial(delta: np.ndarray, R: np.ndarray = R, t: np.ndarray = t):
             R_new, t_new = step(R, t, delta)
             res_new = _epipolar_residuals(b0, b1, R_new, t_new)
-            cost_new, wts_new = cost_of(res_new)
-            if cost_new <= cost:
-                done = np.max(np.abs(delta)) < 1e-12 or cost - cost_new <= 1e-10 * cost
-                R, t, res, wts = R_new, t_new, res_new, wts_new
-                cost, mu = cost_new, max(mu * 0.1, 1e-10)
-                break
-            mu *= 10.0
-            if mu > 1e6:
-                done = True
-                break
+            return (*cost_of(res_new), (R_new, t_new, res_new), np.max(np.abs(delta)) < 1e-12)
+
+        accepted, mu, done = _damped_step(H, g, mu, cost, trial)
+        if accepted is not None:
+            cost, wts, (R, t, res) = accepted
         if done:
             break
     u, _, vt = np.linalg.svd(R)
@@ -513,12 +529,7 @@ def refine_pose(
         return _refine_pose_scipy(b_C, p_W, R, p, iterations, huber)
 
     def cost_of(res: np.ndarray) -> tuple[float, np.ndarray]:
-        e = np.linalg.norm(res, axis=1)
-        if huber is None:
-            return float(np.mean(e * e)), np.ones_like(e)
-        wts = np.where(e <= huber, 1.0, huber / np.maximum(e, TINY))
-        rho = np.where(e <= huber, e * e, 2.0 * huber * e - huber * huber)
-        return float(np.mean(rho)), wts
+        return _huber_cost(np.linalg.norm(res, axis=1), huber)
 
     res, x, r = _residuals(b_C, p_W, R, p)
     cost, wts = cost_of(res)
@@ -539,22 +550,16 @@ def refine_pose(
             ev = np.linalg.eigvalsh(H)
             if not np.all(np.isfinite(ev)) or ev[0] <= 1e-12 * max(ev[-1], TINY):
                 return None
-        done = False
-        while True:
-            delta = -np.linalg.solve(H + mu * np.diag(np.diag(H)), g)
+
+        def trial(delta: np.ndarray, R: np.ndarray = R, p: np.ndarray = p):
             R_new, p_new = R @ so3_exp(delta[:3]), p + delta[3:]
             res_new, x_new, r_new = _residuals(b_C, p_W, R_new, p_new)
-            cost_new, wts_new = cost_of(res_new)
-            if cost_new <= cost:
-                small = np.max(np.abs(delta)) < 1e-12 * (1.0 + float(np.max(np.abs(p))))
-                done = small or cost - cost_new <= 1e-10 * cost
-                R, p, x, r, res, wts = R_new, p_new, x_new, r_new, res_new, wts_new
-                cost, mu = cost_new, max(mu * 0.1, 1e-10)
-                break
-            mu *= 10.0
-            if mu > 1e6:
-                done = True
-                break
+            small = np.max(np.abs(delta)) < 1e-12 * (1.0 + float(np.max(np.abs(p))))
+            return (*cost_of(res_new), (R_new, p_new, x_new, r_new, res_new), small)
+
+        accepted, mu, done = _damped_step(H, g, mu, cost, trial)
+        if accepted is not None:
+            cost, wts, (R, p, x, r, res) = accepted
         if done:
             break
     u, _, vt = np.linalg.svd(R)
