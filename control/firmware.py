@@ -16,15 +16,18 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Literal
 
-from nanoflie.control.mixer import SaturationMode, mix_x
+import numpy as np
+from nanoflie.control.mixer import SaturationMode, mix_kernel
 from nanoflie.control.pid import (
     DerivativeMode,
     PidGains,
     PidState,
-    pid_step,
+    pid_kernel,
     saturate_int16,
     wrap_deg,
 )
+
+from nanoflie.jit import njit
 
 ProfileName = Literal["cf1_2014", "cf2"]
 
@@ -108,76 +111,171 @@ class AttitudeCommand:
     thrust: float
 
 
+# The profile's modes as bits, for the compiled firmware tick (``mode_flags``).
+MODE_ON_ERROR = 4
+MODE_YAW_RATE = 8
+MODE_SHIFT = 16
+MODE_VBAT_COMP = 32
+
+
 class AttitudeRateController:
     """The firmware's attitude PID feeding the rate PID, and the X mixer.
 
     Call :meth:`attitude_update` at ``profile.attitude_hz`` and :meth:`rate_update` at
     ``profile.rate_hz``. Angles in degrees as the firmware's Euler output: roll +right side
     down, pitch +nose up, yaw +CCW. Gyro in deg/s in the body frame (x fwd, y left, z up).
+
+    The state is in arrays that the compiled kernels below update in place: ``pid`` (one
+    :class:`PidState` row each for attitude roll, pitch, yaw and rate roll, pitch, yaw),
+    ``gains`` (kp, ki, kd, i_limit, output_limit per row) and ``out`` (the desired roll, pitch
+    and yaw rates, the yaw setpoint, and the roll, pitch and yaw outputs).
     """
 
     def __init__(self, profile: FirmwareProfile):
+        self.pid = np.zeros((6, 7))
+        self.gains = np.zeros((6, 5))
+        self.out = np.zeros(7)
+        self._att = tuple(PidState(self.pid[i]) for i in range(3))
+        self._rate = tuple(PidState(self.pid[i]) for i in range(3, 6))
+        self._use_profile(profile)
+
+    def _use_profile(self, profile: FirmwareProfile) -> None:
         self.profile = profile
-        self._att = (PidState(), PidState(), PidState())
-        self._rate = (PidState(), PidState(), PidState())
-        self.roll_rate_desired = 0.0
-        self.pitch_rate_desired = 0.0
-        self.yaw_rate_desired = 0.0
-        self.yaw_desired = 0.0
-        self.out_roll = 0.0
-        self.out_pitch = 0.0
-        self.out_yaw = 0.0
+        rows = (
+            profile.att_roll,
+            profile.att_pitch,
+            profile.att_yaw,
+            profile.rate_roll,
+            profile.rate_pitch,
+            profile.rate_yaw,
+        )
+        for i, g in enumerate(rows):
+            self.gains[i] = (g.kp, g.ki, g.kd, g.i_limit, g.output_limit)
+        self.on_error = profile.derivative == "error"
+        self.yaw_rate_mode = profile.yaw_mode == "rate"
+        self.shift = profile.saturation == "shift"
+        self.mode_flags = (
+            (MODE_ON_ERROR if self.on_error else 0)
+            | (MODE_YAW_RATE if self.yaw_rate_mode else 0)
+            | (MODE_SHIFT if self.shift else 0)
+            | (MODE_VBAT_COMP if profile.battery_compensation else 0)
+        )
 
     def set_gains(self, **changes: PidGains) -> None:
         """Replace gains at run time (the ``pid_attitude.*`` and ``pid_rate.*`` params)."""
-        self.profile = replace(self.profile, **changes)
+        self._use_profile(replace(self.profile, **changes))
 
     def reset(self, yaw_actual_deg: float) -> None:
         """Thrust 0: reset all PIDs and hold the current yaw (firmware behaviour)."""
-        for s in self._att + self._rate:
-            s.reset()
-        self.roll_rate_desired = self.pitch_rate_desired = self.yaw_rate_desired = 0.0
-        self.out_roll = self.out_pitch = self.out_yaw = 0.0
-        self.yaw_desired = yaw_actual_deg
+        self.pid[:] = 0.0
+        self.out[:] = 0.0
+        self.out[3] = yaw_actual_deg
 
     def attitude_update(self, cmd: AttitudeCommand, roll: float, pitch: float, yaw: float) -> None:
-        prof = self.profile
-        dt = 1.0 / prof.attitude_hz
-        d = prof.derivative
-        self.roll_rate_desired = pid_step(self._att[0], cmd.roll_deg, roll, dt, prof.att_roll, d)
-        self.pitch_rate_desired = pid_step(
-            self._att[1], cmd.pitch_deg, pitch, dt, prof.att_pitch, d
+        attitude_kernel(
+            self.pid,
+            self.gains,
+            self.out,
+            float(cmd.roll_deg),
+            float(cmd.pitch_deg),
+            float(cmd.yawrate_deg_s),
+            float(roll),
+            float(pitch),
+            float(yaw),
+            1.0 / self.profile.attitude_hz,
+            self.on_error,
+            self.yaw_rate_mode,
         )
-        if prof.yaw_mode == "rate":
-            self.yaw_rate_desired = cmd.yawrate_deg_s
-        else:
-            self.yaw_desired = wrap_deg(self.yaw_desired + cmd.yawrate_deg_s * dt)
-            err = wrap_deg(self.yaw_desired - yaw)
-            self.yaw_rate_desired = pid_step(self._att[2], 0.0, yaw, dt, prof.att_yaw, d, error=err)
 
     def rate_update(self, gyro_x: float, gyro_y: float, gyro_z: float) -> None:
         """Rate PID on gyro (x, -y, z) deg/s; outputs saturate to int16."""
-        prof = self.profile
-        dt = 1.0 / prof.rate_hz
-        d = prof.derivative
-        self.out_roll = saturate_int16(
-            pid_step(self._rate[0], self.roll_rate_desired, gyro_x, dt, prof.rate_roll, d)
+        rate_kernel(
+            self.pid,
+            self.gains,
+            self.out,
+            float(gyro_x),
+            float(gyro_y),
+            float(gyro_z),
+            1.0 / self.profile.rate_hz,
+            self.on_error,
         )
-        self.out_pitch = saturate_int16(
-            pid_step(self._rate[1], self.pitch_rate_desired, -gyro_y, dt, prof.rate_pitch, d)
-        )
-        self.out_yaw = saturate_int16(
-            pid_step(self._rate[2], self.yaw_rate_desired, gyro_z, dt, prof.rate_yaw, d)
-        )
-
-    def rate_update_mix(
-        self, gyro_x: float, gyro_y: float, gyro_z: float, thrust: float
-    ) -> tuple[int, int, int, int]:
-        """:meth:`rate_update` then :meth:`mix` (the simulator's 500 Hz call)."""
-        self.rate_update(gyro_x, gyro_y, gyro_z)
-        return self.mix(thrust)
 
     def mix(self, thrust: float) -> tuple[int, int, int, int]:
         """Distribute power; control.yaw = -yaw output as the firmware does."""
-        return mix_x(thrust, self.out_roll, self.out_pitch, -self.out_yaw, self.profile.saturation)
+        o = self.out
+        return mix_kernel(float(thrust), o[4], o[5], -o[6], self.shift)
 
+
+def _out(i: int, doc: str) -> property:
+    def get(self: AttitudeRateController) -> float:
+        return float(self.out[i])
+
+    def set(self: AttitudeRateController, value: float) -> None:
+        self.out[i] = value
+
+    return property(get, set, doc=doc)
+
+
+for _i, (_name, _doc) in enumerate(
+    (
+        ("roll_rate_desired", "deg/s, from the attitude PID (or the rates action level)"),
+        ("pitch_rate_desired", "deg/s, firmware pitch convention (+nose up)"),
+        ("yaw_rate_desired", "deg/s, +CCW"),
+        ("yaw_desired", "deg: the yaw setpoint in angle mode"),
+        ("out_roll", "rate PID output, int16 range"),
+        ("out_pitch", "rate PID output, int16 range"),
+        ("out_yaw", "rate PID output, int16 range"),
+    )
+):
+    setattr(AttitudeRateController, _name, _out(_i, _doc))
+
+
+@njit
+def _pid_row(
+    st: np.ndarray, g: np.ndarray, desired: float, measured: float, dt: float, on_error: bool
+) -> float:
+    return pid_kernel(st, desired, measured, dt, g[0], g[1], g[2], g[3], g[4], on_error, False, 0.0)
+
+
+@njit
+def attitude_kernel(
+    pid: np.ndarray,
+    gains: np.ndarray,
+    out: np.ndarray,
+    roll_cmd: float,
+    pitch_cmd: float,
+    yawrate_cmd: float,
+    roll: float,
+    pitch: float,
+    yaw: float,
+    dt: float,
+    on_error: bool,
+    yaw_rate_mode: bool,
+) -> None:
+    """The attitude PID: angle errors to desired rates (``out[0:4]``)."""
+    out[0] = _pid_row(pid[0], gains[0], roll_cmd, roll, dt, on_error)
+    out[1] = _pid_row(pid[1], gains[1], pitch_cmd, pitch, dt, on_error)
+    if yaw_rate_mode:
+        out[2] = yawrate_cmd
+    else:
+        out[3] = wrap_deg(out[3] + yawrate_cmd * dt)
+        err = wrap_deg(out[3] - yaw)
+        g = gains[2]
+        out[2] = pid_kernel(pid[2], 0.0, yaw, dt, g[0], g[1], g[2], g[3], g[4], on_error, True, err)
+
+
+@njit
+def rate_kernel(
+    pid: np.ndarray,
+    gains: np.ndarray,
+    out: np.ndarray,
+    gyro_x: float,
+    gyro_y: float,
+    gyro_z: float,
+    dt: float,
+    on_error: bool,
+) -> None:
+    """The rate PID on gyro (x, -y, z) deg/s into ``out[4:7]``, saturated to int16."""
+    out[4] = saturate_int16(_pid_row(pid[3], gains[3], out[0], gyro_x, dt, on_error))
+    out[5] = saturate_int16(_pid_row(pid[4], gains[4], out[1], -gyro_y, dt, on_error))
+    out[6] = saturate_int16(_pid_row(pid[5], gains[5], out[2], gyro_z, dt, on_error))

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Literal
 
+from nanoflie.jit import njit
+
 PWM_MAX = 65535
 
 SaturationMode = Literal["clamp", "shift"]
@@ -22,13 +24,21 @@ def mix_x(
     ``clamp`` (2014 firmware) clamps each motor on its own; ``shift`` (current firmware)
     subtracts the excess over 65535 from all four, keeping the attitude authority.
     """
+    return mix_kernel(float(thrust), float(roll), float(pitch), float(yaw), saturation == "shift")
+
+
+@njit
+def mix_kernel(
+    thrust: float, roll: float, pitch: float, yaw: float, shift: bool
+) -> tuple[int, int, int, int]:
+    """:func:`mix_x` with the saturation mode as a flag (the compiled loop's entry)."""
     r = roll / 2.0
     p = pitch / 2.0
     m1 = thrust - r + p + yaw
     m2 = thrust - r - p - yaw
     m3 = thrust + r - p + yaw
     m4 = thrust + r + p - yaw
-    if saturation == "shift":
+    if shift:
         top = max(m1, m2, m3, m4)
         if top > PWM_MAX:
             excess = top - PWM_MAX
@@ -39,6 +49,7 @@ def mix_x(
     return (_limit(m1), _limit(m2), _limit(m3), _limit(m4))
 
 
+@njit
 def _limit(x: float) -> int:
     if x <= 0.0:
         return 0

@@ -11,6 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
+from nanoflie.jit import njit
+
 DerivativeMode = Literal["error", "measurement"]
 
 
@@ -23,24 +27,88 @@ class PidGains:
     output_limit: float = 0.0  # 0 disables the output clamp
 
 
-@dataclass(slots=True)
-class PidState:
-    """Mutable state of one PID; ``reset`` matches the firmware's ``pidReset``."""
+_FIELDS = ("integ", "prev_error", "prev_measured", "out_p", "out_i", "out_d")
 
-    integ: float = 0.0
-    prev_error: float = 0.0
-    prev_measured: float = 0.0
-    out_p: float = 0.0
-    out_i: float = 0.0
-    out_d: float = 0.0
-    primed: bool = False
+
+class PidState:
+    """Mutable state of one PID; ``reset`` matches the firmware's ``pidReset``.
+
+    The state lives in a float64 array ``a`` (integ, prev_error, prev_measured, out_p, out_i,
+    out_d, primed) so the compiled firmware loop updates it in place; pass ``a`` to share
+    storage (a row of the cascade's state table).
+    """
+
+    __slots__ = ("a",)
+
+    def __init__(self, a: np.ndarray | None = None):
+        self.a = np.zeros(7) if a is None else a
 
     def reset(self) -> None:
-        self.integ = 0.0
-        self.prev_error = 0.0
-        self.prev_measured = 0.0
-        self.out_p = self.out_i = self.out_d = 0.0
-        self.primed = False
+        self.a[:] = 0.0
+
+    @property
+    def primed(self) -> bool:
+        return bool(self.a[6])
+
+    def __repr__(self) -> str:
+        vals = ", ".join(f"{n}={float(v):g}" for n, v in zip(_FIELDS, self.a, strict=False))
+        return f"PidState({vals}, primed={self.primed})"
+
+
+def _field(i: int) -> property:
+    def get(self: PidState) -> float:
+        return float(self.a[i])
+
+    def set(self: PidState, value: float) -> None:
+        self.a[i] = value
+
+    return property(get, set)
+
+
+for _i, _name in enumerate(_FIELDS):
+    setattr(PidState, _name, _field(_i))
+
+
+@njit
+def pid_kernel(
+    st: np.ndarray,
+    desired: float,
+    measured: float,
+    dt: float,
+    kp: float,
+    ki: float,
+    kd: float,
+    i_limit: float,
+    output_limit: float,
+    on_error: bool,
+    error_given: bool,
+    error: float,
+) -> float:
+    """The firmware PID on a state array (see :class:`PidState`); returns the output."""
+    e = error if error_given else desired - measured
+    integ = st[0] + e * dt
+    if integ > i_limit:
+        integ = i_limit
+    elif integ < -i_limit:
+        integ = -i_limit
+    st[0] = integ
+    if on_error:
+        deriv = (e - st[1]) / dt
+    else:
+        deriv = -(measured - st[2]) / dt if st[6] != 0.0 else 0.0
+    st[3] = kp * e
+    st[4] = ki * integ
+    st[5] = kd * deriv
+    out = st[3] + st[4] + st[5]
+    if output_limit > 0.0:
+        if out > output_limit:
+            out = output_limit
+        elif out < -output_limit:
+            out = -output_limit
+    st[1] = e
+    st[2] = measured
+    st[6] = 1.0
+    return out
 
 
 def pid_step(
@@ -56,33 +124,23 @@ def pid_step(
 
     ``error`` overrides ``desired - measured`` (the yaw controller passes a wrapped error).
     """
-    e = desired - measured if error is None else error
-    integ = state.integ + e * dt
-    if integ > gains.i_limit:
-        integ = gains.i_limit
-    elif integ < -gains.i_limit:
-        integ = -gains.i_limit
-    state.integ = integ
-    if derivative == "error":
-        deriv = (e - state.prev_error) / dt
-    else:
-        deriv = -(measured - state.prev_measured) / dt if state.primed else 0.0
-    state.out_p = gains.kp * e
-    state.out_i = gains.ki * integ
-    state.out_d = gains.kd * deriv
-    out = state.out_p + state.out_i + state.out_d
-    lim = gains.output_limit
-    if lim > 0.0:
-        if out > lim:
-            out = lim
-        elif out < -lim:
-            out = -lim
-    state.prev_error = e
-    state.prev_measured = measured
-    state.primed = True
-    return out
+    return pid_kernel(
+        state.a,
+        float(desired),
+        float(measured),
+        float(dt),
+        gains.kp,
+        gains.ki,
+        gains.kd,
+        gains.i_limit,
+        gains.output_limit,
+        derivative == "error",
+        error is not None,
+        0.0 if error is None else float(error),
+    )
 
 
+@njit
 def wrap_deg(angle: float) -> float:
     """Wrap an angle in degrees to (-180, 180]."""
     a = (angle + 180.0) % 360.0 - 180.0
@@ -92,6 +150,7 @@ def wrap_deg(angle: float) -> float:
 INT16_MAX = 32767.0
 
 
+@njit
 def saturate_int16(x: float) -> float:
     """The firmware's ``saturateSignedInt16`` on a float output (kept as float)."""
     if x > INT16_MAX:

@@ -15,6 +15,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from nanoflie.jit import njit
+
 
 @dataclass(frozen=True)
 class MahonyOptions:
@@ -23,79 +27,134 @@ class MahonyOptions:
 
 
 class MahonyFilter:
-    """Quaternion attitude, q = (w, x, y, z), rotating body vectors into the world frame."""
+    """Quaternion attitude, q = (w, x, y, z), rotating body vectors into the world frame.
+
+    The state is the float64 array ``s`` = (q0, q1, q2, q3, integral feedback x, y, z), updated
+    in place by :func:`mahony_kernel` (also from the simulator's compiled firmware loop).
+    """
 
     def __init__(self, options: MahonyOptions | None = None):
         self.options = options or MahonyOptions()
-        self.q0, self.q1, self.q2, self.q3 = 1.0, 0.0, 0.0, 0.0
-        self.ifb_x = self.ifb_y = self.ifb_z = 0.0
+        self.s = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
     def reset(self, q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)) -> None:
-        self.q0, self.q1, self.q2, self.q3 = q_wxyz
-        self.ifb_x = self.ifb_y = self.ifb_z = 0.0
+        self.s[:4] = q_wxyz
+        self.s[4:] = 0.0
 
     def update(
         self, gx: float, gy: float, gz: float, ax: float, ay: float, az: float, dt: float
     ) -> None:
         """One step: gyro in deg/s, accelerometer in any unit (it is normalised)."""
-        k = math.pi / 180.0
-        gx *= k
-        gy *= k
-        gz *= k
-        q0, q1, q2, q3 = self.q0, self.q1, self.q2, self.q3
-        n2 = ax * ax + ay * ay + az * az
-        if n2 > 0.0:
-            inv = 1.0 / math.sqrt(n2)
-            ax *= inv
-            ay *= inv
-            az *= inv
-            # Half the predicted gravity direction in the body frame.
-            vx = q1 * q3 - q0 * q2
-            vy = q0 * q1 + q2 * q3
-            vz = q0 * q0 - 0.5 + q3 * q3
-            ex = ay * vz - az * vy
-            ey = az * vx - ax * vz
-            ez = ax * vy - ay * vx
-            o = self.options
-            if o.two_ki > 0.0:
-                self.ifb_x += o.two_ki * ex * dt
-                self.ifb_y += o.two_ki * ey * dt
-                self.ifb_z += o.two_ki * ez * dt
-                gx += self.ifb_x
-                gy += self.ifb_y
-                gz += self.ifb_z
-            else:
-                self.ifb_x = self.ifb_y = self.ifb_z = 0.0
-            gx += o.two_kp * ex
-            gy += o.two_kp * ey
-            gz += o.two_kp * ez
-        h = 0.5 * dt
-        gx *= h
-        gy *= h
-        gz *= h
-        n0 = q0 + (-q1 * gx - q2 * gy - q3 * gz)
-        n1 = q1 + (q0 * gx + q2 * gz - q3 * gy)
-        n2q = q2 + (q0 * gy - q1 * gz + q3 * gx)
-        n3 = q3 + (q0 * gz + q1 * gy - q2 * gx)
-        inv = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2q * n2q + n3 * n3)
-        self.q0, self.q1, self.q2, self.q3 = n0 * inv, n1 * inv, n2q * inv, n3 * inv
+        o = self.options
+        mahony_kernel(
+            self.s,
+            float(gx),
+            float(gy),
+            float(gz),
+            float(ax),
+            float(ay),
+            float(az),
+            float(dt),
+            o.two_kp,
+            o.two_ki,
+        )
 
     @property
     def q_wxyz(self) -> tuple[float, float, float, float]:
-        return (self.q0, self.q1, self.q2, self.q3)
+        s = self.s
+        return (float(s[0]), float(s[1]), float(s[2]), float(s[3]))
 
     def euler_rpy_deg(self) -> tuple[float, float, float]:
         """The firmware's Euler output: roll +right side down, pitch +NOSE UP (legacy), yaw +CCW."""
-        q0, q1, q2, q3 = self.q0, self.q1, self.q2, self.q3
-        gx = 2.0 * (q1 * q3 - q0 * q2)
-        gy = 2.0 * (q0 * q1 + q2 * q3)
-        gz = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
-        gx = max(-1.0, min(1.0, gx))
-        r2d = 180.0 / math.pi
-        yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * r2d
-        pitch = math.asin(gx) * r2d
-        roll = math.atan2(gy, gz) * r2d
-        return roll, pitch, yaw
+        return mahony_euler(self.s)
+
+
+def _component(i: int) -> property:
+    def get(self: MahonyFilter) -> float:
+        return float(self.s[i])
+
+    def set(self: MahonyFilter, value: float) -> None:
+        self.s[i] = value
+
+    return property(get, set)
+
+
+for _i, _name in enumerate(("q0", "q1", "q2", "q3", "ifb_x", "ifb_y", "ifb_z")):
+    setattr(MahonyFilter, _name, _component(_i))
+
+
+@njit
+def mahony_kernel(
+    s: np.ndarray,
+    gx: float,
+    gy: float,
+    gz: float,
+    ax: float,
+    ay: float,
+    az: float,
+    dt: float,
+    two_kp: float,
+    two_ki: float,
+) -> None:
+    """One ``sensfusion6`` update of the state array ``s`` (see :class:`MahonyFilter`)."""
+    k = math.pi / 180.0
+    gx *= k
+    gy *= k
+    gz *= k
+    q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
+    n2 = ax * ax + ay * ay + az * az
+    if n2 > 0.0:
+        inv = 1.0 / math.sqrt(n2)
+        ax *= inv
+        ay *= inv
+        az *= inv
+        # Half the predicted gravity direction in the body frame.
+        vx = q1 * q3 - q0 * q2
+        vy = q0 * q1 + q2 * q3
+        vz = q0 * q0 - 0.5 + q3 * q3
+        ex = ay * vz - az * vy
+        ey = az * vx - ax * vz
+        ez = ax * vy - ay * vx
+        if two_ki > 0.0:
+            s[4] += two_ki * ex * dt
+            s[5] += two_ki * ey * dt
+            s[6] += two_ki * ez * dt
+            gx += s[4]
+            gy += s[5]
+            gz += s[6]
+        else:
+            s[4] = s[5] = s[6] = 0.0
+        gx += two_kp * ex
+        gy += two_kp * ey
+        gz += two_kp * ez
+    h = 0.5 * dt
+    gx *= h
+    gy *= h
+    gz *= h
+    n0 = q0 + (-q1 * gx - q2 * gy - q3 * gz)
+    n1 = q1 + (q0 * gx + q2 * gz - q3 * gy)
+    n2q = q2 + (q0 * gy - q1 * gz + q3 * gx)
+    n3 = q3 + (q0 * gz + q1 * gy - q2 * gx)
+    inv = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2q * n2q + n3 * n3)
+    s[0] = n0 * inv
+    s[1] = n1 * inv
+    s[2] = n2q * inv
+    s[3] = n3 * inv
+
+
+@njit
+def mahony_euler(s: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch (legacy +nose up) and yaw in degrees from the state array ``s``."""
+    q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
+    gx = 2.0 * (q1 * q3 - q0 * q2)
+    gy = 2.0 * (q0 * q1 + q2 * q3)
+    gz = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    gx = max(-1.0, min(1.0, gx))
+    r2d = 180.0 / math.pi
+    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * r2d
+    pitch = math.asin(gx) * r2d
+    roll = math.atan2(gy, gz) * r2d
+    return roll, pitch, yaw
 
 
 @dataclass(frozen=True)

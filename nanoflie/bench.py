@@ -28,12 +28,18 @@ def bench_physics(seconds: float = 20.0, repeats: int = 3) -> dict:
 
     ``physics_firmware`` is the simulated time over the wall time spent inside the vehicle's
     ``step_until`` (physics and firmware only). Each figure is the best of ``repeats`` flights,
-    the one least disturbed by other load; the load average is reported beside it.
+    the one least disturbed by other load; the load average is reported beside it. A 1 s
+    flight first loads the compiled firmware kernels (``nanoflie.jit``; compiled on the very
+    first run, then cached on disk), so that no timed flight pays for it.
     """
     from nanoflie.flight import fly
+    from nanoflie.jit import ENABLED
     from nanoflie.scenario import load_scenario
 
     sc = load_scenario("hover_mocap")
+    w0 = time.perf_counter()
+    fly(sc, duration_s=1.0)
+    warmup_s = time.perf_counter() - w0
     runs = []
     for _ in range(max(1, repeats)):
         c0 = time.process_time()
@@ -55,6 +61,8 @@ def bench_physics(seconds: float = 20.0, repeats: int = 3) -> dict:
     return {
         "physics_dt_s": sc.world.physics_dt,
         "firmware": sc.vehicle.firmware,
+        "compiled_firmware": ENABLED,
+        "warmup_wall_s": warmup_s,
         "scenario": sc.name,
         "load_average_1min": os.getloadavg()[0],
         "physics_firmware": {

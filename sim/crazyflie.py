@@ -7,8 +7,10 @@ the rates of its profile; the motors follow their PWM with a first-order lag, sc
 battery voltage, the ground effect and a per-motor imbalance. Telemetry comes back over the
 radio at the configured rates.
 
-The inner loop is written with plain floats: it runs at 500 Hz and has to stay far above real
-time (``nanoflie bench physics``).
+The 500 Hz tick runs as one compiled kernel (:func:`onboard_tick`, through ``nanoflie.jit``)
+built from the same kernels the Python objects call, so it stays far above real time
+(``nanoflie bench physics``); before the gyro calibration and with a wrapped controller (the
+gymnasium action levels) the tick goes through the objects (``_firmware_tick_python``).
 """
 
 from __future__ import annotations
@@ -22,21 +24,34 @@ from typing import Literal
 import mujoco
 import numpy as np
 from nanoflie.control.commander import Commander, CommanderOptions
-from nanoflie.control.firmware import AttitudeRateController, get_profile
+from nanoflie.control.firmware import (
+    MODE_ON_ERROR,
+    MODE_SHIFT,
+    MODE_VBAT_COMP,
+    MODE_YAW_RATE,
+    AttitudeRateController,
+    attitude_kernel,
+    get_profile,
+    rate_kernel,
+)
+from nanoflie.control.mixer import mix_kernel
 from nanoflie.estimation.mahony import (
     GyroBiasCalibrator,
     GyroBiasOptions,
     MahonyFilter,
     MahonyOptions,
+    mahony_euler,
+    mahony_kernel,
 )
 from nanoflie.sim.aero import AeroOptions, Disturbance, DisturbanceOptions, ground_effect_gain
 from nanoflie.sim.link import DelayLine, LinkOptions
 from nanoflie.sim.power import Battery, BatteryOptions, MotorOptions
 from nanoflie.sim.sensors.baro import BaroOptions, vehicle_barometer
-from nanoflie.sim.sensors.imu import ImuNoise, ImuOptions
+from nanoflie.sim.sensors.imu import ImuNoise, ImuOptions, imu_kernel
 from nanoflie.sim.world import ContactGate, World
 
 from nanoflie.config import bounded
+from nanoflie.jit import njit
 from nanoflie.messages import Attitude, Baro, ImuSample, MotorOutput, Setpoint
 from nanoflie.messages import Battery as BatteryMsg
 
@@ -139,9 +154,18 @@ class SimCrazyflie:
             else None
         )
         self.rotor_thrust = [0.0, 0.0, 0.0, 0.0]
-        self._thrust_poly = tuple(float(c) for c in mo.thrust_poly)
         self._thrust_scale = float(mo.thrust_scale)
-        self.pwm = (0, 0, 0, 0)
+        # The onboard state the compiled firmware tick reads and writes (layout: _V_*).
+        self._v = np.zeros(_V_SIZE)
+        self._v[_V_ACC + 2] = 1.0
+        self._v[_V_POLY : _V_POLY + 4] = mo.thrust_poly
+        self._v[_V_MGAIN : _V_MGAIN + 4] = self.motor_gain
+        self._v[_V_SCALE] = self._thrust_scale
+        self._v[_V_VBAT] = self.battery.vbat
+        self._fusion_dt = 1.0 / profile.fusion_hz
+        self._att_dt = 1.0 / profile.attitude_hz
+        self._rate_dt = 1.0 / profile.rate_hz
+        self._bias_seen: tuple[float, float, float] | None = None
         self._gyro_adr = world.gyro_adr
         self._acc_adr = world.acc_adr
         self._body = world.vehicle_body
@@ -149,10 +173,28 @@ class SimCrazyflie:
         self._rotor_arm_m = world.rotor_arm_m
         self._qadr = world.qpos_adr
         self._vadr = world.qvel_adr
-        self.gyro_deg = [0.0, 0.0, 0.0]
-        self.acc_g = [0.0, 0.0, 1.0]
-        self.euler = (0.0, 0.0, 0.0)
-        self.thrust_cmd = 0.0
+        fo = self.fusion.options
+        self._tick_args = (
+            d.sensordata,
+            self._gyro_adr,
+            self._acc_adr,
+            self.imu.p,
+            self.fusion.s,
+            fo.two_kp,
+            fo.two_ki,
+            self._fusion_dt,
+            d.ctrl,
+            self._ctrl_slice.start,
+        )
+        ao, mo = options.aero, options.motors
+        self._drag = (
+            ao.drag_k_xy if ao.rotor_drag else None,
+            ao.drag_k_z,
+            mo.omega_per_pwm,
+            mo.omega_offset,
+            options.disturbance.body_drag_n_per_m_s if options.disturbance.enabled else 0.0,
+        )
+        self._aero_dt = self.dt * self._aero_div
         self._telemetry_due = {}
         tel = options.telemetry
         for name, hz in (
@@ -199,6 +241,42 @@ class SimCrazyflie:
     def set_gains(self, **changes) -> None:
         self.controller.set_gains(**changes)
 
+    # -- the firmware's variables (views of the compiled loop's state) -------------------
+    @property
+    def pwm(self) -> tuple[int, int, int, int]:
+        """The four motor PWMs the mixer last set."""
+        p = self._v
+        return (int(p[_V_PWM]), int(p[_V_PWM + 1]), int(p[_V_PWM + 2]), int(p[_V_PWM + 3]))
+
+    @property
+    def gyro_deg(self) -> list[float]:
+        """The last gyro sample, bias-corrected once calibrated, deg/s (x fwd, y left, z up)."""
+        return self._v[_V_GYRO : _V_GYRO + 3].tolist()
+
+    @property
+    def acc_g(self) -> list[float]:
+        """The last accelerometer sample, in g."""
+        return self._v[_V_ACC : _V_ACC + 3].tolist()
+
+    @property
+    def euler(self) -> tuple[float, float, float]:
+        """The fusion's roll, pitch (+nose up) and yaw, deg, as of its last update."""
+        e = self._v
+        return (float(e[_V_EULER]), float(e[_V_EULER + 1]), float(e[_V_EULER + 2]))
+
+    @euler.setter
+    def euler(self, rpy: tuple[float, float, float]) -> None:
+        self._v[_V_EULER : _V_EULER + 3] = rpy
+
+    @property
+    def thrust_cmd(self) -> float:
+        """The commander's thrust at the last attitude update (0..60000)."""
+        return float(self._v[_V_THRUST])
+
+    @thrust_cmd.setter
+    def thrust_cmd(self, thrust: float) -> None:
+        self._v[_V_THRUST] = thrust
+
     # -- stepping -------------------------------------------------------------------------
     def step_until(self, t_end: float) -> None:
         """Advance physics and firmware to ``t_end`` (in whole physics steps)."""
@@ -210,6 +288,7 @@ class SimCrazyflie:
         rate_div, aero_div = self._rate_div, self._aero_div
         k = self._step
         dt = self.dt
+        self._v[_V_VBAT] = self.battery.vbat
         for _ in range(n):
             t = k * dt
             if uplink_q and uplink_q[0][0] <= t:
@@ -227,56 +306,80 @@ class SimCrazyflie:
 
     def _set_motors(self, pwm: tuple[int, int, int, int]) -> None:
         """Commanded rotor thrusts; the lag is the actuators' filterexact dynamics."""
-        self.pwm = pwm
-        c0, c1, c2, c3 = self._thrust_poly
-        k = self.battery.vbat * (1.0 / 65535.0)
-        scale = self._thrust_scale * self._ground_gain
-        g0, g1, g2, g3 = self.motor_gain
-        p0, p1, p2, p3 = pwm
-        v = k * p0
-        f0 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g0 if p0 > 0 else 0.0
-        v = k * p1
-        f1 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g1 if p1 > 0 else 0.0
-        v = k * p2
-        f2 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g2 if p2 > 0 else 0.0
-        v = k * p3
-        f3 = (c0 + v * (c1 + v * (c2 + v * c3))) * scale * g3 if p3 > 0 else 0.0
-        self.data.ctrl[self._ctrl_slice] = (
-            f0 if f0 > 0.0 else 0.0,
-            f1 if f1 > 0.0 else 0.0,
-            f2 if f2 > 0.0 else 0.0,
-            f3 if f3 > 0.0 else 0.0,
-        )
-
-    _ground_gain = 1.0
+        c = self._ctrl_slice.start
+        motors_kernel(self._v, self.data.ctrl, c, pwm[0], pwm[1], pwm[2], pwm[3])
 
     def _firmware_tick(self, k: int, t: float) -> None:
-        sd = self.data.sensordata.tolist()
+        ctl = self.controller
+        bias = self.calibrator.bias
+        do_att = k % self._att_div == 0
+        if bias is not None and type(ctl) is AttitudeRateController:
+            # The whole tick compiled: IMU, fusion, attitude and rate PIDs, mixer, motors.
+            v = self._v
+            if bias is not self._bias_seen:
+                v[_V_BIAS : _V_BIAS + 3] = bias
+                self._bias_seen = bias
+            flags = ctl.mode_flags
+            if k % self._fus_div == 0:
+                flags |= _F_FUSION
+            if do_att:
+                flags |= _F_ATTITUDE
+                cmd = self.commander.command(t)
+                v[_V_CMD] = cmd.roll_deg
+                v[_V_CMD + 1] = cmd.pitch_deg
+                v[_V_CMD + 2] = cmd.yawrate_deg_s
+                v[_V_THRUST] = cmd.thrust
+            sd, ga, aa, imu_p, fus, two_kp, two_ki, fus_dt, ctrl, c = self._tick_args
+            onboard_tick(
+                sd,
+                ga,
+                aa,
+                self.imu.next_row(),
+                imu_p,
+                v,
+                fus,
+                two_kp,
+                two_ki,
+                fus_dt,
+                ctl.pid,
+                ctl.gains,
+                ctl.out,
+                self._att_dt,
+                self._rate_dt,
+                ctrl,
+                c,
+                flags,
+            )
+            return
+        self._firmware_tick_python(k, t, do_att)
+
+    def _firmware_tick_python(self, k: int, t: float, do_att: bool) -> None:
+        """The same tick through the Python objects: calibration, and wrapped controllers."""
+        sd = self.data.sensordata
         ga, aa = self._gyro_adr, self._acc_adr
         gx, gy, gz, ax, ay, az = self.imu.apply6(
-            sd[ga], sd[ga + 1], sd[ga + 2], sd[aa], sd[aa + 1], sd[aa + 2], self._thrust_ratio
+            sd[ga], sd[ga + 1], sd[ga + 2], sd[aa], sd[aa + 1], sd[aa + 2], self._v[_V_RATIO]
         )
         gx, gy, gz = gx * RAD, gy * RAD, gz * RAD
         ax, ay, az = ax * _INV_G, ay * _INV_G, az * _INV_G
+        v = self._v
+        v[_V_ACC : _V_ACC + 3] = (ax, ay, az)
         cal = self.calibrator
         if not cal.calibrated:
             cal.add(gx, gy, gz)
-            self.gyro_deg = [gx, gy, gz]
-            self.acc_g = [ax, ay, az]
-            self._set_motors((0, 0, 0, 0))
+            v[_V_GYRO : _V_GYRO + 3] = (gx, gy, gz)
+            self._set_motors(_OFF)
             return
         bx, by, bz = cal.bias
         gx -= bx
         gy -= by
         gz -= bz
-        self.gyro_deg = [gx, gy, gz]
-        self.acc_g = [ax, ay, az]
-        prof = self.profile
+        v[_V_GYRO : _V_GYRO + 3] = (gx, gy, gz)
         if k % self._fus_div == 0:
-            self.fusion.update(gx, gy, gz, ax, ay, az, 1.0 / prof.fusion_hz)
+            self.fusion.update(gx, gy, gz, ax, ay, az, self._fusion_dt)
             self.euler = self.fusion.euler_rpy_deg()
         ctl = self.controller
-        if k % self._att_div == 0:
+        if do_att:
             cmd = self.commander.command(t)
             self.thrust_cmd = cmd.thrust
             roll, pitch, yaw = self.euler
@@ -288,15 +391,10 @@ class SimCrazyflie:
         if thrust <= 0.0:
             self._set_motors(_OFF)
             return
-        if prof.battery_compensation:
-            thrust = _compensate(thrust, self.battery.vbat)
-        if type(ctl) is AttitudeRateController:  # the fused hot path (same arithmetic)
-            self._set_motors(ctl.rate_update_mix(gx, gy, gz, thrust))
-        else:  # a wrapped controller (the gymnasium action levels)
-            ctl.rate_update(gx, gy, gz)
-            self._set_motors(ctl.mix(thrust))
-
-    _thrust_ratio = 0.0
+        if ctl.profile.battery_compensation:
+            thrust = compensate(thrust, self.battery.vbat)
+        ctl.rate_update(gx, gy, gz)
+        self._set_motors(ctl.mix(thrust))
 
     def _aero_tick(self, t: float) -> None:
         d = self.data
@@ -304,53 +402,49 @@ class SimCrazyflie:
             self.rotor_thrust = d.act[self._act_slice].tolist()
         else:
             self.rotor_thrust = d.ctrl[self._ctrl_slice].tolist()
-        self._thrust_ratio = sum(self.rotor_thrust) / (self.mass * G)
+        v = self._v
+        v[_V_RATIO] = sum(self.rotor_thrust) / (self.mass * G)
         qa, va = self._qadr, self._vadr
         dist = self.disturbance
         dist.step()
         wx, wy, wz = dist.wind_velocity()
-        vx, vy, vz = d.qvel[va], d.qvel[va + 1], d.qvel[va + 2]
+        vx, vy, vz = d.qvel[va : va + 3].tolist()
         rx, ry, rz = vx - wx, vy - wy, vz - wz  # air-relative velocity, world frame
-        R = d.xmat[self._body]
+        R = d.xmat[self._body].tolist()
         # world -> body: v_B = R^T v_W
         bx = R[0] * rx + R[3] * ry + R[6] * rz
         by = R[1] * rx + R[4] * ry + R[7] * rz
         bz = R[2] * rx + R[5] * ry + R[8] * rz
-        ao = self.options.aero
         fx = fy = fz = 0.0
-        if ao.rotor_drag:
-            mo = self.options.motors
+        drag_xy, drag_z, omega_per_pwm, omega_offset, c = self._drag
+        if drag_xy is not None:
             omega_sum = 0.0
             for p in self.pwm:
                 if p > 0:
-                    omega_sum += mo.omega_per_pwm * p + mo.omega_offset
-            fx = -ao.drag_k_xy * omega_sum * bx
-            fy = -ao.drag_k_xy * omega_sum * by
-            fz = -ao.drag_k_z * omega_sum * bz
-        # back to world, plus linear airframe drag against the air-relative velocity
-        c = (
-            self.options.disturbance.body_drag_n_per_m_s
-            if self.options.disturbance.enabled
-            else 0.0
-        )
-        xf = d.xfrc_applied[self._force_body]
-        xf[0] = R[0] * fx + R[1] * fy + R[2] * fz - c * rx
-        xf[1] = R[3] * fx + R[4] * fy + R[5] * fz - c * ry
-        xf[2] = R[6] * fx + R[7] * fy + R[8] * fz - c * rz
+                    omega_sum += omega_per_pwm * p + omega_offset
+            fx = -drag_xy * omega_sum * bx
+            fy = -drag_xy * omega_sum * by
+            fz = -drag_z * omega_sum * bz
         # Rotor drag acts in the rotor plane, h above the centre of mass: tau_B = (0, 0, h) x f_B.
         h = self._rotor_arm_m
         tx, ty, tz = dist.torque
         tx -= h * fy
         ty += h * fx
-        xf[3] = R[0] * tx + R[1] * ty + R[2] * tz
-        xf[4] = R[3] * tx + R[4] * ty + R[5] * tz
-        xf[5] = R[6] * tx + R[7] * ty + R[8] * tz
-        z = d.qpos[qa + 2] - self.world.rotor_height_offset
-        self._ground_gain = ground_effect_gain(z, ao)
-        self.battery.update(self.rotor_thrust, self.dt * self._aero_div)
+        # Back to world, plus linear airframe drag against the air-relative velocity.
+        d.xfrc_applied[self._force_body] = (
+            R[0] * fx + R[1] * fy + R[2] * fz - c * rx,
+            R[3] * fx + R[4] * fy + R[5] * fz - c * ry,
+            R[6] * fx + R[7] * fy + R[8] * fz - c * rz,
+            R[0] * tx + R[1] * ty + R[2] * tz,
+            R[3] * tx + R[4] * ty + R[5] * tz,
+            R[6] * tx + R[7] * ty + R[8] * tz,
+        )
+        z = float(d.qpos[qa + 2]) - self.world.rotor_height_offset
+        v[_V_SCALE] = self._thrust_scale * ground_effect_gain(z, self.options.aero)
+        v[_V_VBAT] = self.battery.update(self.rotor_thrust, self._aero_dt)
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if self._contact_gate is not None:
-            self._contact_gate.update(t, d.qpos[qa : qa + 3], speed, self.dt * self._aero_div)
+            self._contact_gate.update(t, d.qpos[qa : qa + 3], speed, self._aero_dt)
         if d.ncon > 0 and speed > self.max_contact_speed and t > 0.5:
             self.max_contact_speed = speed
         self._telemetry(t)
@@ -374,18 +468,12 @@ class SimCrazyflie:
                 self.downlink.push(t, msg)
 
     def _make_telemetry(self, name: str, t: float) -> object | None:
+        v = self._v
         if name == "attitude":
-            r, p, y = self.euler
-            f = self.fusion
-            return Attitude(t, np.array(f.q_wxyz), r, p, y)
+            r, p, y = v[_V_EULER : _V_EULER + 3].tolist()
+            return Attitude(t, self.fusion.s[:4].copy(), r, p, y)
         if name == "imu":
-            g = self.gyro_deg
-            a = self.acc_g
-            return ImuSample(
-                t,
-                np.array([g[0], g[1], g[2]]) / RAD,
-                np.array([a[0], a[1], a[2]]) * G,
-            )
+            return ImuSample(t, v[_V_GYRO : _V_GYRO + 3] / RAD, v[_V_ACC : _V_ACC + 3] * G)
         if name == "battery":
             b = self.battery
             return BatteryMsg(t, b.vbat, b.soc, b.current_a)
@@ -401,9 +489,130 @@ class SimCrazyflie:
 _OFF = (0, 0, 0, 0)
 _INV_G = 1.0 / G
 
+# Layout of SimCrazyflie._v, the state shared by the Python tick and the compiled one.
+_V_BIAS = 0  # gyro bias from the start-up calibration, deg/s (3)
+_V_GYRO = 3  # last gyro sample, deg/s (3)
+_V_ACC = 6  # last accelerometer sample, g (3)
+_V_EULER = 9  # fusion roll, pitch, yaw, deg (3)
+_V_CMD = 12  # commander roll, pitch, yaw rate at the last attitude update (3)
+_V_THRUST = 15  # commander thrust at the last attitude update
+_V_VBAT = 16  # battery voltage
+_V_SCALE = 17  # thrust_scale times the ground-effect gain
+_V_RATIO = 18  # total rotor thrust over hover thrust (IMU vibration)
+_V_MGAIN = 19  # per-motor imbalance (4)
+_V_POLY = 23  # thrust curve coefficients (4)
+_V_PWM = 27  # motor PWMs (4)
+_V_SIZE = 31
 
-def _compensate(thrust: float, vbat: float) -> float:
+# onboard_tick flags: these two, and the controller's mode_flags
+_F_FUSION = 1
+_F_ATTITUDE = 2
+
+
+@njit
+def compensate(thrust: float, vbat: float) -> float:
     """Current firmware's battery compensation: scale PWM so thrust is voltage-independent."""
     if vbat <= 2.0:
         return thrust
     return min(65535.0, thrust * 4.2 / vbat)
+
+
+@njit
+def _rotor_thrust(v: np.ndarray, i: int, pwm: int) -> float:
+    if pwm <= 0:
+        return 0.0
+    x = v[_V_VBAT] * (1.0 / 65535.0) * pwm
+    f = (
+        (v[_V_POLY] + x * (v[_V_POLY + 1] + x * (v[_V_POLY + 2] + x * v[_V_POLY + 3])))
+        * v[_V_SCALE]
+        * v[_V_MGAIN + i]
+    )
+    return f if f > 0.0 else 0.0
+
+
+@njit
+def motors_kernel(
+    v: np.ndarray, ctrl: np.ndarray, c: int, p0: int, p1: int, p2: int, p3: int
+) -> None:
+    """PWM to commanded rotor thrust (the thrust curve at the battery voltage) into ``ctrl``."""
+    v[_V_PWM] = p0
+    v[_V_PWM + 1] = p1
+    v[_V_PWM + 2] = p2
+    v[_V_PWM + 3] = p3
+    ctrl[c] = _rotor_thrust(v, 0, p0)
+    ctrl[c + 1] = _rotor_thrust(v, 1, p1)
+    ctrl[c + 2] = _rotor_thrust(v, 2, p2)
+    ctrl[c + 3] = _rotor_thrust(v, 3, p3)
+
+
+@njit
+def onboard_tick(
+    sd: np.ndarray,
+    ga: int,
+    aa: int,
+    noise: np.ndarray,
+    imu: np.ndarray,
+    v: np.ndarray,
+    fusion: np.ndarray,
+    two_kp: float,
+    two_ki: float,
+    fusion_dt: float,
+    pid: np.ndarray,
+    gains: np.ndarray,
+    out: np.ndarray,
+    att_dt: float,
+    rate_dt: float,
+    ctrl: np.ndarray,
+    c: int,
+    flags: int,
+) -> None:
+    """One calibrated rate-loop tick: :meth:`SimCrazyflie._firmware_tick_python`, compiled."""
+    gx, gy, gz, ax, ay, az = imu_kernel(
+        noise, imu, sd[ga], sd[ga + 1], sd[ga + 2], sd[aa], sd[aa + 1], sd[aa + 2], v[_V_RATIO]
+    )
+    gx = gx * RAD - v[_V_BIAS]
+    gy = gy * RAD - v[_V_BIAS + 1]
+    gz = gz * RAD - v[_V_BIAS + 2]
+    ax, ay, az = ax * _INV_G, ay * _INV_G, az * _INV_G
+    v[_V_GYRO] = gx
+    v[_V_GYRO + 1] = gy
+    v[_V_GYRO + 2] = gz
+    v[_V_ACC] = ax
+    v[_V_ACC + 1] = ay
+    v[_V_ACC + 2] = az
+    if flags & _F_FUSION:
+        mahony_kernel(fusion, gx, gy, gz, ax, ay, az, fusion_dt, two_kp, two_ki)
+        roll, pitch, yaw = mahony_euler(fusion)
+        v[_V_EULER] = roll
+        v[_V_EULER + 1] = pitch
+        v[_V_EULER + 2] = yaw
+    on_error = (flags & MODE_ON_ERROR) != 0
+    if flags & _F_ATTITUDE:
+        if v[_V_THRUST] <= 0.0:
+            pid[:] = 0.0
+            out[:] = 0.0
+            out[3] = v[_V_EULER + 2]
+        else:
+            attitude_kernel(
+                pid,
+                gains,
+                out,
+                v[_V_CMD],
+                v[_V_CMD + 1],
+                v[_V_CMD + 2],
+                v[_V_EULER],
+                v[_V_EULER + 1],
+                v[_V_EULER + 2],
+                att_dt,
+                on_error,
+                (flags & MODE_YAW_RATE) != 0,
+            )
+    thrust = v[_V_THRUST]
+    if thrust <= 0.0:
+        motors_kernel(v, ctrl, c, 0, 0, 0, 0)
+        return
+    if flags & MODE_VBAT_COMP:
+        thrust = compensate(thrust, v[_V_VBAT])
+    rate_kernel(pid, gains, out, gx, gy, gz, rate_dt, on_error)
+    p0, p1, p2, p3 = mix_kernel(thrust, out[4], out[5], -out[6], (flags & MODE_SHIFT) != 0)
+    motors_kernel(v, ctrl, c, p0, p1, p2, p3)

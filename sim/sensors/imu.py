@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nanoflie.config import bounded
+from nanoflie.jit import njit
 
 DEG = math.pi / 180.0
 G = 9.80665
@@ -33,31 +34,60 @@ class ImuOptions:
 
 
 class ImuNoise:
-    """Adds noise to ideal body-frame gyro (rad/s) and accelerometer (m/s^2) readings."""
+    """Adds noise to ideal body-frame gyro (rad/s) and accelerometer (m/s^2) readings.
+
+    The biases and the noise scales are the float64 array ``p`` (gyro bias x y z, accelerometer
+    bias x y z, bias walk step, gyro sigma, gyro vibration, accelerometer sigma, accelerometer
+    vibration), updated in place by :func:`imu_kernel`. Normal draws come in blocks of 4096
+    rows of 9 (six noises and three bias-walk steps per sample).
+    """
 
     def __init__(self, opts: ImuOptions, rng: np.random.Generator, rate_hz: float):
         self.opts = opts
         self.rng = rng
         self.rate_hz = rate_hz
         on = 1.0 if opts.noise else 0.0
-        self.gyro_sigma = on * opts.gyro_density_deg_s_rthz * DEG * math.sqrt(rate_hz)
-        self.acc_sigma = on * opts.acc_density_ug_rthz * 1e-6 * G * math.sqrt(rate_hz)
         b = rng.standard_normal(6)
-        self.gyro_bias = [on * opts.gyro_bias_std_deg_s * DEG * float(x) for x in b[:3]]
-        self.acc_bias = [on * opts.acc_bias_std_m_s2 * float(x) for x in b[3:]]
-        self._walk = on * opts.gyro_bias_walk_deg_s_rts * DEG / math.sqrt(rate_hz)
-        self._vib_acc = on * opts.vibration_acc_std_m_s2
-        self._vib_gyro = on * opts.vibration_gyro_std_deg_s * DEG
-        self._buf: list[list[float]] = []
-        self._i = 0
+        self.p = np.array(
+            [
+                *(on * opts.gyro_bias_std_deg_s * DEG * float(x) for x in b[:3]),
+                *(on * opts.acc_bias_std_m_s2 * float(x) for x in b[3:]),
+                on * opts.gyro_bias_walk_deg_s_rts * DEG / math.sqrt(rate_hz),
+                on * opts.gyro_density_deg_s_rthz * DEG * math.sqrt(rate_hz),
+                on * opts.vibration_gyro_std_deg_s * DEG,
+                on * opts.acc_density_ug_rthz * 1e-6 * G * math.sqrt(rate_hz),
+                on * opts.vibration_acc_std_m_s2,
+            ]
+        )
+        self.buf = np.empty((0, 9))
+        self.i = 0
 
-    def _row(self) -> list[float]:
-        if self._i >= len(self._buf):
-            self._buf = self.rng.standard_normal((4096, 9)).tolist()
-            self._i = 0
-        r = self._buf[self._i]
-        self._i += 1
-        return r
+    @property
+    def gyro_bias(self) -> list[float]:
+        """Current zero-rate offsets, rad/s."""
+        return self.p[0:3].tolist()
+
+    @property
+    def acc_bias(self) -> list[float]:
+        """Accelerometer biases, m/s^2."""
+        return self.p[3:6].tolist()
+
+    @property
+    def gyro_sigma(self) -> float:
+        return float(self.p[7])
+
+    @property
+    def acc_sigma(self) -> float:
+        return float(self.p[9])
+
+    def next_row(self) -> np.ndarray:
+        """The normal draws for the next sample (refilling the block when it runs out)."""
+        if self.i >= len(self.buf):
+            self.buf = self.rng.standard_normal((4096, 9))
+            self.i = 0
+        row = self.buf[self.i]
+        self.i += 1
+        return row
 
     def apply(
         self, gyro: list[float], acc: list[float], thrust_ratio: float
@@ -69,24 +99,45 @@ class ImuNoise:
     def apply6(
         self, gx: float, gy: float, gz: float, ax: float, ay: float, az: float, thrust_ratio: float
     ) -> tuple[float, float, float, float, float, float]:
-        """:meth:`apply` on six scalars (gyro rad/s, accelerometer m/s^2): the hot path."""
-        if self._i >= len(self._buf):
-            self._buf = self.rng.standard_normal((4096, 9)).tolist()
-            self._i = 0
-        n = self._buf[self._i]
-        self._i += 1
-        gb, ab, w = self.gyro_bias, self.acc_bias, self._walk
-        gb[0] += w * n[6]
-        gb[1] += w * n[7]
-        gb[2] += w * n[8]
-        vr = thrust_ratio if thrust_ratio > 0.0 else 0.0
-        sg = math.hypot(self.gyro_sigma, self._vib_gyro * vr)
-        sa = math.hypot(self.acc_sigma, self._vib_acc * vr)
-        return (
-            gx + gb[0] + sg * n[0],
-            gy + gb[1] + sg * n[1],
-            gz + gb[2] + sg * n[2],
-            ax + ab[0] + sa * n[3],
-            ay + ab[1] + sa * n[4],
-            az + ab[2] + sa * n[5],
+        """:meth:`apply` on six scalars (gyro rad/s, accelerometer m/s^2)."""
+        return imu_kernel(
+            self.next_row(),
+            self.p,
+            float(gx),
+            float(gy),
+            float(gz),
+            float(ax),
+            float(ay),
+            float(az),
+            float(thrust_ratio),
         )
+
+
+@njit
+def imu_kernel(
+    n: np.ndarray,
+    p: np.ndarray,
+    gx: float,
+    gy: float,
+    gz: float,
+    ax: float,
+    ay: float,
+    az: float,
+    thrust_ratio: float,
+) -> tuple[float, float, float, float, float, float]:
+    """One noisy sample from the draws ``n`` (9) and the state ``p`` (see :class:`ImuNoise`)."""
+    w = p[6]
+    p[0] += w * n[6]
+    p[1] += w * n[7]
+    p[2] += w * n[8]
+    vr = thrust_ratio if thrust_ratio > 0.0 else 0.0
+    sg = math.hypot(p[7], p[8] * vr)
+    sa = math.hypot(p[9], p[10] * vr)
+    return (
+        gx + p[0] + sg * n[0],
+        gy + p[1] + sg * n[1],
+        gz + p[2] + sg * n[2],
+        ax + p[3] + sa * n[3],
+        ay + p[4] + sa * n[4],
+        az + p[5] + sa * n[5],
+    )

@@ -118,21 +118,73 @@ def test_cascade_pushes_towards_the_setpoint(profile):
     assert m3 + m4 > m1 + m2  # right side down: left motors faster
 
 
-@pytest.mark.parametrize("profile", [CF1_2014, CF2], ids=lambda p: p.name)
-def test_fused_rate_and_mix_equals_the_separate_steps(profile):
-    """The simulator's fused 500 Hz path must give bit-identical PWMs and PID state."""
+def _vehicle(firmware: str, seed: int):
+    from nanoflie.sim.crazyflie import SimCrazyflie
+    from nanoflie.sim.world import World
+
+    from nanoflie.flight import spawn_rngs
+    from nanoflie.scenario import load_scenario
+
+    sc = load_scenario("hover_mocap", [f"vehicle.firmware={firmware}"])
+    world = World(sc.vehicle.model, sc.world, motor_time_constant_s=0.072)
+    return SimCrazyflie(world, sc.vehicle, spawn_rngs(seed))
+
+
+@pytest.mark.parametrize("firmware", ["cf1_2014", "cf2"])
+def test_compiled_tick_equals_the_python_objects_bit_for_bit(firmware):
+    """The compiled 500 Hz tick and the tick through the Python objects share their kernels;
+    two vehicles with the same seed, one on each path, must fly the same bits."""
     import numpy as np
 
-    rng = np.random.default_rng(3)
-    a, b = AttitudeRateController(profile), AttitudeRateController(profile)
-    for _ in range(500):
-        cmd = AttitudeCommand(*rng.normal(0.0, 10.0, 3), float(rng.uniform(10000, 60000)))
-        roll, pitch, yaw = rng.normal(0.0, 5.0, 3)
-        a.attitude_update(cmd, roll, pitch, yaw)
-        b.attitude_update(cmd, roll, pitch, yaw)
-        gyro = rng.normal(0.0, 200.0, 3)
-        a.rate_update(*gyro)
-        separate = a.mix(cmd.thrust)
-        fused = b.rate_update_mix(*gyro, cmd.thrust)
-        assert fused == separate
-        assert (b.out_roll, b.out_pitch, b.out_yaw) == (a.out_roll, a.out_pitch, a.out_yaw)
+    from nanoflie.messages import Setpoint
+
+    a, b = _vehicle(firmware, 4), _vehicle(firmware, 4)
+    b._firmware_tick = lambda k, t: b._firmware_tick_python(k, t, k % b._att_div == 0)
+    rng = np.random.default_rng(1)
+    for v in (a, b):
+        v.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
+        v.step_until(0.6)  # gyro calibration at rest
+    assert a.calibrator.calibrated and b.calibrator.calibrated
+    for _ in range(60):
+        roll, pitch, yawrate = rng.normal(0.0, 3.0, 3)
+        thrust = int(rng.uniform(30000, 50000))
+        for v in (a, b):
+            v.send_setpoint(Setpoint(v.t, roll, pitch, yawrate, thrust))
+            v.step_until(v.t + 0.02)
+        assert a.pwm == b.pwm
+        assert np.array_equal(a.data.qpos, b.data.qpos)
+        assert np.array_equal(a.controller.pid, b.controller.pid)
+        assert np.array_equal(a.fusion.s, b.fusion.s)
+    assert max(a.pwm) > 0
+
+
+def test_kernels_compiled_and_interpreted_give_the_same_bits():
+    """numba compiles without fastmath: the kernels' Python source gives the same results."""
+    import numpy as np
+    from nanoflie.control.firmware import attitude_kernel, rate_kernel
+    from nanoflie.estimation.mahony import mahony_euler, mahony_kernel
+
+    from nanoflie.jit import ENABLED
+
+    if not ENABLED:
+        pytest.skip("numba is not installed or is disabled: only the Python path exists")
+    rng = np.random.default_rng(2)
+    ctl = AttitudeRateController(CF2)
+    pid_c, out_c, pid_p, out_p = ctl.pid.copy(), ctl.out.copy(), ctl.pid.copy(), ctl.out.copy()
+    s_c = np.array([1.0, 0, 0, 0, 0, 0, 0])
+    s_p = s_c.copy()
+    for _ in range(300):
+        g = rng.normal(0.0, 50.0, 3).tolist()
+        acc = rng.normal(0.0, 0.2, 3).tolist()
+        acc[2] += 1.0
+        cmd = rng.normal(0.0, 10.0, 6).tolist()
+        for kern, s in ((mahony_kernel, s_c), (mahony_kernel.py_func, s_p)):
+            kern(s, *g, *acc, 0.002, 0.8, 0.002)
+        assert np.array_equal(s_c, s_p)
+        assert mahony_euler(s_c) == mahony_euler.py_func(s_p)
+        args = (*cmd, 0.002, False, False)
+        attitude_kernel(pid_c, ctl.gains, out_c, *args)
+        attitude_kernel.py_func(pid_p, ctl.gains, out_p, *args)
+        rate_kernel(pid_c, ctl.gains, out_c, *g, 0.002, False)
+        rate_kernel.py_func(pid_p, ctl.gains, out_p, *g, 0.002, False)
+        assert np.array_equal(pid_c, pid_p) and np.array_equal(out_c, out_p)

@@ -1,0 +1,34 @@
+"""Compiled kernels for the onboard firmware's 500 Hz hot path.
+
+The firmware arithmetic (IMU noise, Mahony fusion, the PID cascade, the mixer and the thrust
+curve) is written once, as small functions on floats and float64 arrays. :func:`njit` compiles
+them with numba when it is installed; without numba, or with ``NUMBA_DISABLE_JIT=1``, the same
+functions run as plain Python with the same results, only slower. The Python classes
+(:class:`~nanoflie.estimation.mahony.MahonyFilter`,
+:class:`~nanoflie.control.firmware.AttitudeRateController`, ...) keep their state in arrays
+and call these kernels, so the readable API and the compiled loop cannot drift apart.
+
+numba compiles without ``fastmath``: no reassociation and no fused multiply-add, so a kernel
+gives the same bits compiled or interpreted.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TypeVar
+
+F = TypeVar("F", bound=Callable)
+
+try:  # pragma: no cover - exercised by whichever environment runs the suite
+    import numba as _numba
+except ImportError:  # pragma: no cover
+    _numba = None
+
+ENABLED = _numba is not None and not _numba.config.DISABLE_JIT
+
+
+def njit(fn: F) -> F:
+    """Compile ``fn`` in nopython mode (cached on disk), or return it unchanged."""
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True)(fn)
