@@ -315,6 +315,13 @@ def _source_columns(sc) -> list[str]:
     return [kind, "-", "-", "-"]
 
 
+def _table_order(run: RunFolder) -> tuple:
+    """Rows as in Table 7.5: by pose source, then by lag, rate and noise (numerically)."""
+    kind, *nums = _source_columns(run.scenario)
+    values = [float(x) if x != "-" else -1.0 for x in nums]
+    return (kind, *values, run.path.name)
+
+
 def hover_table(runs: list[RunFolder]) -> str:
     head = (
         "<tr><th class=l rowspan=2>run</th><th class=l rowspan=2>pose source</th>"
@@ -323,7 +330,7 @@ def hover_table(runs: list[RunFolder]) -> str:
         "</tr><tr>" + "".join(f"<th>{a}</th>" for a in _AXES * 2) + "</tr>"
     )
     body = []
-    for r in runs:
+    for r in sorted(runs, key=_table_order):
         h = r.metrics.get("hover")
         if not h:
             continue

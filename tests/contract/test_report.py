@@ -151,3 +151,21 @@ def test_timing_means_from_the_slam_block(folders, tmp_path):
     section = text[text.index("fig. 7.10") : text.index("Trajectories")]
     assert ">3.50<" in section and ">2.25<" in section and ">12.00<" in section
     assert section.count("data:image/png;base64,") == 1
+
+
+def test_hover_rows_follow_table_7_5_order_whatever_the_folder_order():
+    """lag100 sorts before lag75 as text; the table orders rows by lag as the thesis does."""
+    from nanoflie.report import RunFolder, hover_table
+    from nanoflie.scenario import load_scenario
+
+    hover = {"rmse_cm": dict.fromkeys(("x", "y", "z", "xyz"), 1.0), "window_s": 60.0}
+    hover["max_cm"] = hover["rmse_cm"]
+    runs = [
+        RunFolder(Path(name), {"stable": True, "hover": hover}, load_scenario(name))
+        for name in ("hover_mocap_lag100", "hover_mocap_lag75", "hover_mocap")
+    ]
+    html = hover_table(runs)
+    order = [
+        html.index(f">{n}<") for n in ("hover_mocap", "hover_mocap_lag75", "hover_mocap_lag100")
+    ]
+    assert order == sorted(order)
