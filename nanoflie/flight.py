@@ -149,6 +149,8 @@ class FlightResult:
     estimator_name: str
     vehicle: SimCrazyflie
     source_diagnostics: dict = field(default_factory=dict)
+    # Pose-loss failsafe episodes: (t_lost, t_back or None, "held" | "landed").
+    pose_loss: list[tuple[float, float | None, str]] = field(default_factory=list)
     # The source's own estimator poses when it scores one apart from the poses it hands the
     # controller (the VI-SLAM, run open loop or bootstrapped on mocap); None otherwise.
     scored_estimates: list[PoseEstimate] | None = None
@@ -194,6 +196,58 @@ def build_world(sc: Scenario, factory=None) -> World:
             )
         world.set_vehicle_mass(BARE_CF1_MASS_KG)
     return world
+
+
+class PoseLossFailsafe:
+    """What the host does when valid poses stop arriving in flight.
+
+    The last controller output would keep the vehicle tilted in whatever direction it last
+    corrected, so after ``pose_timeout_s`` without a valid pose the host commands level
+    attitude and no yaw rate at the thrust it sent on average over the last second (about the
+    hover thrust, which the z loop's integral tracks). That lasts ``failsafe_hold_s``, long enough for a tracker to reacquire or the
+    VI-SLAM to relocalise; after that the thrust falls by ``failsafe_descent_pwm_s`` per
+    second: a blind landing. A valid pose hands control back, also while landing.
+    """
+
+    def __init__(self, options, t_active: float):
+        self.options = options
+        self.last_pose_t = t_active
+        self.since: float | None = None
+        self.thrust0 = 0.0
+        self._thrust_avg: float | None = None
+        self._t_prev = t_active
+        self.events: list[tuple[float, float | None, str]] = []
+
+    def pose(self, t: float) -> None:
+        """A valid pose reached the controller at ``t``."""
+        if self.since is not None:
+            t0, _, kind = self.events[-1]
+            self.events[-1] = (t0, t, kind)
+            self.since = None
+        self.last_pose_t = t
+
+    def override(self, t: float, setpoint: Setpoint) -> Setpoint | None:
+        """The setpoint to send instead of ``setpoint``, or None while poses are fresh."""
+        o = self.options
+        if self.since is None:
+            if t - self.last_pose_t <= o.pose_timeout_s:
+                # A 1 s running mean of the thrust sent, for the hold.
+                a = min(1.0, max(0.0, t - self._t_prev))
+                self._t_prev = t
+                thrust = float(setpoint.thrust)
+                avg = self._thrust_avg
+                self._thrust_avg = thrust if avg is None else avg + a * (thrust - avg)
+                return None
+            self.since = t
+            self.thrust0 = self._thrust_avg or float(setpoint.thrust)
+            self.events.append((self.last_pose_t, None, "held"))
+        held = t - self.since
+        thrust = self.thrust0
+        if held > o.failsafe_hold_s:
+            if self.events[-1][2] != "landed":
+                self.events[-1] = (self.events[-1][0], None, "landed")
+            thrust -= o.failsafe_descent_pwm_s * (held - o.failsafe_hold_s)
+        return Setpoint(t, 0.0, 0.0, 0.0, max(0, int(thrust)))
 
 
 def fly(
@@ -243,6 +297,7 @@ def fly(
     lo, hi = world.bounds_lo, world.bounds_hi
     dt = vehicle.dt
     result = None
+    failsafe = PoseLossFailsafe(sc.controller, timeline.t_active)
     try:
         while vehicle.t < t_end - 1e-9:
             t = vehicle.t
@@ -254,6 +309,7 @@ def fly(
                 for obs in observers:
                     obs.on_pose(pose)
                 if t >= timeline.t_active and pose.valid and _finite_pose(pose):
+                    failsafe.pose(t)
                     setpoint = controller.update(pose, timeline.goal(pose.t_receive or t))
                     terms = getattr(controller, "terms", None)
                     if terms is not None:
@@ -267,6 +323,8 @@ def fly(
                 next_sp += sp_period
                 sp = setpoint if t >= timeline.t_active else Setpoint(t, 0.0, 0.0, 0.0, 0)
                 sp = Setpoint(t, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust)
+                if t >= timeline.t_active:
+                    sp = failsafe.override(t, sp) or sp
                 vehicle.send_setpoint(sp)
                 for obs in observers:
                     obs.on_setpoint(sp)
@@ -302,6 +360,13 @@ def fly(
                     failure = _check(
                         p, q, g, timeline.previous_goal(t), lo, hi, stab, t > timeline.t_ramp_end
                     )
+                    if failure and failsafe.events and failsafe.since is not None:
+                        t_lost, _, kind = failsafe.events[-1]
+                        what = "landed blind" if kind == "landed" else "levelled, holding thrust"
+                        failure = (
+                            f"pose lost at {t_lost:.2f} s ({t - t_lost:.1f} s without a valid "
+                            f"pose; failsafe {what}): {failure}"
+                        )
                     if failure:
                         break
                 if sc.mission.until_battery_empty and t > timeline.t_ramp_end + 5.0:
@@ -336,6 +401,7 @@ def fly(
             estimator_name=source.name,
             vehicle=vehicle,
             source_diagnostics=source.diagnostics(),
+            pose_loss=failsafe.events,
             scored_estimates=(
                 source.scored_estimates() if hasattr(source, "scored_estimates") else None
             ),

@@ -61,6 +61,14 @@ def compute_metrics(result: FlightResult) -> dict:
     }
     if not result.stable:
         out["failure"] = result.failure
+    episodes = [
+        (t1 if t1 is not None else result.duration_s) - t0 for t0, t1, _ in result.pose_loss
+    ]
+    out["pose_loss"] = {
+        "episodes": len(episodes),
+        "longest_s": float(max(episodes, default=0.0)),
+        "landed_blind": any(kind == "landed" for _, _, kind in result.pose_loss),
+    }
     hover = a["record"] == "hover"
     if hover.any():
         out["hover"] = hover_metrics(a["p_ref"][hover], a["p_gt"][hover])

@@ -41,6 +41,13 @@ class ControllerOptions:
     thesis_pid: ThesisPidOptions = field(default_factory=ThesisPidOptions)
     predictive: PredictiveOptions = field(default_factory=PredictiveOptions)
     setpoint_hz: float = bounded(100.0, 1.0, 1000.0, "cflib setpoint stream rate")
+    pose_timeout_s: float = bounded(
+        0.5, 0.05, 10.0, "no valid pose this long in flight: level, hold thrust (failsafe)"
+    )
+    failsafe_hold_s: float = bounded(2.0, 0.0, 60.0, "wait this long for poses, then land blind")
+    failsafe_descent_pwm_s: float = bounded(
+        1000.0, 100.0, 60000.0, "thrust taken off per second while landing blind"
+    )
 
 
 @dataclass(frozen=True)

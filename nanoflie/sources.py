@@ -130,7 +130,7 @@ class MocapFlightSource:
         pass
 
     def diagnostics(self) -> dict[str, Any]:
-        return {"dropped_samples": self._mocap.dropped}
+        return {"dropped_samples": self._mocap.dropped, "occluded_samples": self._mocap.occluded}
 
     def close(self) -> None:
         pass

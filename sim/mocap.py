@@ -20,6 +20,8 @@ class MocapOptions:
     noise_std_m: float = bounded(0.003, 0.0, 1.0, "per-axis Gaussian position noise")
     noise_yaw_deg: float = bounded(0.2, 0.0, 45.0)
     dropout: float = bounded(0.0, 0.0, 1.0, "probability a sample is lost")
+    # Windows [t0, t1) of flight time with no samples at all (the markers occluded).
+    outages_s: tuple[tuple[float, float], ...] = ()
 
 
 class MocapSource:
@@ -41,6 +43,7 @@ class MocapSource:
         self.next_sample_t = self.period
         self._queue: deque[PoseEstimate] = deque()
         self.dropped = 0
+        self.occluded = 0
 
     def sample(self) -> None:
         """Take the sample due now (call when sim time reaches ``next_sample_t``)."""
@@ -48,6 +51,9 @@ class MocapSource:
         o = self.opts
         self._k += 1
         self.next_sample_t = self._k * self.period
+        if o.outages_s and any(t0 <= t < t1 for t0, t1 in o.outages_s):
+            self.occluded += 1
+            return
         if o.dropout > 0.0 and self.rng.random() < o.dropout:
             self.dropped += 1
             return
