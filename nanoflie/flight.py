@@ -204,9 +204,10 @@ class PoseLossFailsafe:
     The last controller output would keep the vehicle tilted in whatever direction it last
     corrected, so after ``pose_timeout_s`` without a valid pose the host commands level
     attitude and no yaw rate at the thrust it sent on average over the last second (about the
-    hover thrust, which the z loop's integral tracks). That lasts ``failsafe_hold_s``, long enough for a tracker to reacquire or the
-    VI-SLAM to relocalise; after that the thrust falls by ``failsafe_descent_pwm_s`` per
-    second: a blind landing. A valid pose hands control back, also while landing.
+    hover thrust, which the z loop's integral tracks). That lasts ``failsafe_hold_s``, long
+    enough for a tracker to reacquire or the VI-SLAM to relocalise; after that the thrust
+    falls by ``failsafe_descent_pwm_s`` per second: a blind landing (from 1 m it touches down
+    at about 1 m/s). A valid pose hands control back, also while landing.
     """
 
     def __init__(self, options, t_active: float):

@@ -5,7 +5,7 @@ description: >
   the vehicle stands below the Kinect; it takes off on the start pose until the tracker first
   sees it, then hovers 60 s at (0, 0, 1) m in the centre of the view. The raw thesis detector
   and the tracking filter run on the same frames; the filter feeds the controller, predicted
-  50 ms past arrival and delivered at 100 Hz (set pose_source.kinect.control=raw for the
+  0.25 s past arrival and delivered at 100 Hz (set pose_source.kinect.control=raw for the
   thesis detector).
 seed: 0
 vehicle:
@@ -28,8 +28,10 @@ pose_source:
     tracker:
       background: {n_frames: 45}
       detector: {surface_to_centre_m: 0.016}   # top of the battery to the body origin
-      # predict 80 ms past arrival: the radio uplink (~6 ms) and the motor lag (72 ms)
-      filter: {output_lead_s: 0.08}
+      # predict 0.25 s past arrival: the setpoint's wait and radio uplink (~10 ms) plus the
+      # vehicle's response, measured at about 0.24 s from commanded tilt to acceleration
+      # (docs/kinect.md, "Lag compensation")
+      filter: {output_lead_s: 0.25}
 controller:
   kind: thesis_pid
 mission:

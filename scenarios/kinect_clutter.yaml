@@ -24,7 +24,7 @@ pose_source:
     tracker:
       background: {n_frames: 45}
       detector: {surface_to_centre_m: 0.016}   # top of the battery to the body origin
-      filter: {output_lead_s: 0.08}
+      filter: {output_lead_s: 0.25}   # the lag compensation of hover_kinect
     clutter:
       # a person (44 x 24 x 160 cm) walking along x beside the vehicle
       - shape: box

@@ -27,7 +27,7 @@ pose_source:
       # 1.9 m below the Kinect the body segments into its rotor pods (about 3 px in
       # radius): accept them and merge them into the body centre
       detector: {surface_to_centre_m: 0.016, min_radius_m: 0.007}
-      filter: {output_lead_s: 0.08}
+      filter: {output_lead_s: 0.25}   # the lag compensation of hover_kinect
 controller:
   kind: thesis_pid
 mission:

@@ -52,8 +52,15 @@ def scaled_intrinsics(opts: KinectSourceOptions) -> KinectIntrinsics:
     s = opts.downscale
     if s == 1:
         return base
-    return replace(base, width=base.width // s, height=base.height // s, fx=base.fx / s,
-                   fy=base.fy / s, cx=(base.cx + 0.5) / s - 0.5, cy=(base.cy + 0.5) / s - 0.5)
+    return replace(
+        base,
+        width=base.width // s,
+        height=base.height // s,
+        fx=base.fx / s,
+        fy=base.fy / s,
+        cx=(base.cx + 0.5) / s - 0.5,
+        cy=(base.cy + 0.5) / s - 0.5,
+    )
 
 
 def track_position(track: tuple[tuple[float, float, float, float], ...], t: float) -> np.ndarray:
@@ -82,23 +89,45 @@ class KinectFlightSource:
     @classmethod
     def prepare_mjcf(cls, scenario: Scenario, mjcf_root: Any) -> None:
         o = scenario.pose_source.kinect
-        add_kinect(mjcf_root, o.mount, o.height_m, o.xy_m, name=CAMERA,
-                   intrinsics=scaled_intrinsics(o))
+        add_kinect(
+            mjcf_root, o.mount, o.height_m, o.xy_m, name=CAMERA, intrinsics=scaled_intrinsics(o)
+        )
         if o.marker.size_m > 0.0:
             base = mjcf_root.find("body", "cf/base")
             if base is None:
-                raise ScenarioError("the vehicle model has no body 'cf/base' for the marker",
-                                    key="pose_source.kinect.marker")
+                raise ScenarioError(
+                    "the vehicle model has no body 'cf/base' for the marker",
+                    key="pose_source.kinect.marker",
+                )
             h = 0.5 * o.marker.size_m
-            base.add("geom", name="kinect_marker", type="box", size=[h, h, h],
-                     pos=list(o.marker.offset_m), contype=0, conaffinity=0, mass=0.0,
-                     rgba=[0.95, 0.95, 0.92, 1.0])
+            base.add(
+                "geom",
+                name="kinect_marker",
+                type="box",
+                size=[h, h, h],
+                pos=list(o.marker.offset_m),
+                contype=0,
+                conaffinity=0,
+                mass=0.0,
+                rgba=[0.95, 0.95, 0.92, 1.0],
+            )
         for i, obj in enumerate(o.clutter):
-            body = mjcf_root.worldbody.add("body", name=f"{CLUTTER_PREFIX}{i}", mocap="true",
-                                           pos=list(track_position(obj.track, 0.0)))
+            body = mjcf_root.worldbody.add(
+                "body",
+                name=f"{CLUTTER_PREFIX}{i}",
+                mocap="true",
+                pos=list(track_position(obj.track, 0.0)),
+            )
             size = [obj.size_m[0]] if obj.shape == "sphere" else list(obj.size_m)
-            body.add("geom", type=obj.shape, size=size, contype=0, conaffinity=0, density=0.0,
-                     rgba=list(obj.rgba))
+            body.add(
+                "geom",
+                type=obj.shape,
+                size=size,
+                contype=0,
+                conaffinity=0,
+                density=0.0,
+                rgba=list(obj.rgba),
+            )
 
     def __init__(self, ctx: FlightContext) -> None:
         import mujoco
@@ -124,11 +153,13 @@ class KinectFlightSource:
                 f" frames at {o.rate_hz:g} Hz) but the take-off starts at "
                 f"{to.wait_calibration_s:g} s: raise wait_calibration_s or lower "
                 "pose_source.kinect.tracker.background.n_frames",
-                key="mission.takeoff.wait_calibration_s")
+                key="mission.takeoff.wait_calibration_s",
+            )
         self._mocap_ids = []
         for i in range(len(o.clutter)):
-            bid = mujoco.mj_name2id(ctx.world.model, mujoco.mjtObj.mjOBJ_BODY,
-                                    f"{CLUTTER_PREFIX}{i}")
+            bid = mujoco.mj_name2id(
+                ctx.world.model, mujoco.mjtObj.mjOBJ_BODY, f"{CLUTTER_PREFIX}{i}"
+            )
             self._mocap_ids.append(int(ctx.world.model.body_mocapid[bid]))
         self._mocap = None
         if o.control == "truth":
@@ -204,9 +235,16 @@ class KinectFlightSource:
         if not f.valid_at(t_out):
             return []
         self._predicted_poses += 1
-        return [PoseEstimate(t=t_out, p_BinW=f.predict_position(t_out),
-                             q_WtoB_wxyz=self.tracker.attitude_at(t_out), source="kinect_filtered",
-                             valid=True, t_receive=t)]
+        return [
+            PoseEstimate(
+                t=t_out,
+                p_BinW=f.predict_position(t_out),
+                q_WtoB_wxyz=self.tracker.attitude_at(t_out),
+                source="kinect_filtered",
+                valid=True,
+                t_receive=t,
+            )
+        ]
 
     def feed_telemetry(self, messages: list[object]) -> None:
         for m in messages:
@@ -237,13 +275,17 @@ class KinectFlightSource:
         by_source = {p.source: p for p in poses}
         for src, p in by_source.items():
             self._poses[src].append(p)
-        self._frames.append({
-            "t_capture": frame.t_capture,
-            "t_receive": frame.t_receive,
-            "chosen": None if res.chosen is None else self.tracker.to_world(res.chosen.p_K),
-            "candidates": len(res.detections),
-            "rejected": len(res.rejected),
-        })
+        self._frames.append(
+            {
+                "t_capture": frame.t_capture,
+                "t_receive": frame.t_receive,
+                "chosen": None if res.chosen is None else self.tracker.to_world(res.chosen.p_K),
+                "candidates": len(res.detections),
+                "rejected": len(res.rejected),
+                "filtered": by_source.get("kinect_filtered"),
+                "track": self._track_position(frame.t_capture),
+            }
+        )
         self._emit(frame, res, poses)
         if self._mocap is not None:
             return []
@@ -253,27 +295,50 @@ class KinectFlightSource:
             return [ctrl]
         return self._prior(t)
 
+    def _track_position(self, t_capture: float) -> np.ndarray | None:
+        """The filter's estimate at the frame's capture time, without the output lead."""
+        f = self.tracker.filter
+        if self.opts.mode == "raw" or not f.valid_at(t_capture):
+            return None
+        return f.predict_position(t_capture)
+
     def _prior(self, t: float) -> list[PoseEstimate]:
         if self._detected or not self.opts.takeoff_prior or self._mocap is not None:
             return []
         self._prior_poses += 1
         q = self.tracker.attitude_at(t)
-        return [PoseEstimate(t=t, p_BinW=self._p_start.copy(), q_WtoB_wxyz=q,
-                             source="kinect_prior", valid=True, t_receive=t)]
+        return [
+            PoseEstimate(
+                t=t,
+                p_BinW=self._p_start.copy(),
+                q_WtoB_wxyz=q,
+                source="kinect_prior",
+                valid=True,
+                t_receive=t,
+            )
+        ]
 
     def _emit(self, frame: DepthFrame, res: Any, poses: list[PoseEstimate]) -> None:
         o = self.opts
         save = self._overlay_dir is not None and (self._processed - 1) % o.overlay.every == 0
         if not (self._ctx.observers or save):
             return
-        img = draw_detections(frame.depth_m, res.detections, res.chosen, res.foreground,
-                              res.rejected)
+        img = draw_detections(
+            frame.depth_m, res.detections, res.chosen, res.foreground, res.rejected
+        )
         if save:
             assert self._overlay_dir is not None
             cv2.imwrite(str(self._overlay_dir / f"kinect_{frame.seq:05d}.png"), img)
             self._saved_overlays += 1
-        self._ctx.emit("kinect", frame.t_capture, t_receive=frame.t_receive, depth=frame.depth_m,
-                       detections=res, poses=poses, overlay=img)
+        self._ctx.emit(
+            "kinect",
+            frame.t_capture,
+            t_receive=frame.t_receive,
+            depth=frame.depth_m,
+            detections=res,
+            poses=poses,
+            overlay=img,
+        )
 
     # ------------------------------------------------------------------ results
     def _truth_at(self, t: np.ndarray) -> np.ndarray:
@@ -292,11 +357,38 @@ class KinectFlightSource:
         e = p - self._truth_at(t)
         e_rx = p - self._truth_at(t_rx)
         norm = np.linalg.norm(e, axis=1)
-        out = {"poses": n_all, "valid": len(poses),
-               "rmse_cm": _rmse_cm(e), "max_cm": float(100 * norm.max()),
-               "rmse_at_arrival_cm": _rmse_cm(e_rx),
-               "wrong": int((norm > self.opts.wrong_position_m).sum())}
+        out = {
+            "poses": n_all,
+            "valid": len(poses),
+            "rmse_cm": _rmse_cm(e),
+            "max_cm": float(100 * norm.max()),
+            "rmse_at_arrival_cm": _rmse_cm(e_rx),
+            "wrong": int((norm > self.opts.wrong_position_m).sum()),
+        }
+        if src == "kinect_filtered":
+            out["track"] = self._track_errors()
         return out
+
+    def _track_errors(self) -> dict[str, Any]:
+        """The filter's estimate at each capture time against the truth then.
+
+        This separates following the wrong object (or coasting away from the vehicle) from the
+        error of the prediction ``output_lead_s`` ahead, which ``rmse_cm`` and ``wrong`` score.
+        """
+        fr = [
+            f for f in self._frames if f["track"] is not None and f["t_capture"] >= self._t_airborne
+        ]
+        if not fr:
+            return {"valid": 0}
+        t = np.array([f["t_capture"] for f in fr])
+        e = np.array([f["track"] for f in fr]) - self._truth_at(t)
+        norm = np.linalg.norm(e, axis=1)
+        return {
+            "valid": len(fr),
+            "rmse_cm": _rmse_cm(e),
+            "max_cm": float(100 * norm.max()),
+            "wrong": int((norm > self.opts.wrong_position_m).sum()),
+        }
 
     def _detection_stats(self) -> dict[str, Any]:
         if not self._frames or len(self._truth_t) < 2:
@@ -317,27 +409,47 @@ class KinectFlightSource:
         clear = bg_gap >= det_opts.delta_min_m + 0.05  # the vehicle stands out of the background
         in_range = in_image & (z >= k.min_range_m) & (z <= det_opts.max_depth_m)
         has = np.array([f["chosen"] is not None for f in self._frames])
-        chosen = np.array([f["chosen"] if f["chosen"] is not None else np.full(3, np.nan)
-                           for f in self._frames])
+        chosen = np.array(
+            [f["chosen"] if f["chosen"] is not None else np.full(3, np.nan) for f in self._frames]
+        )
         err = np.linalg.norm(chosen - p_W, axis=1)
         wrong = has & ~(err <= self.opts.wrong_position_m)
         visible = in_range & clear & (tc >= self._t_airborne)
+        # the filter's pose from each frame, scored against the truth at its own time
+        fp = [f["filtered"] for f in self._frames]
+        f_valid = np.array([p is not None and p.valid for p in fp])
+        f_err = np.full(len(fp), np.nan)
+        if f_valid.any():
+            idx = np.nonzero(f_valid)[0]
+            f_t = np.array([fp[i].t for i in idx])
+            f_p = np.array([fp[i].p_BinW for i in idx])
+            f_err[idx] = np.linalg.norm(f_p - self._truth_at(f_t), axis=1)
+        f_wrong = f_valid & ~(f_err <= self.opts.wrong_position_m)
         bins = []
         for lo, hi in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:], strict=True):
             sel = in_image & clear & (z >= lo) & (z < hi) & (tc >= self._t_airborne)
             if sel.any():
-                bins.append({"depth_m": [lo, hi], "frames": int(sel.sum()),
-                             "detected": int((has & sel & ~wrong).sum()),
-                             "wrong": int((wrong & sel).sum()),
-                             "rate": float((has & sel & ~wrong).sum() / sel.sum())})
+                bins.append(
+                    {
+                        "depth_m": [lo, hi],
+                        "frames": int(sel.sum()),
+                        "detected": int((has & sel & ~wrong).sum()),
+                        "wrong": int((wrong & sel).sum()),
+                        "rate": float((has & sel & ~wrong).sum() / sel.sum()),
+                        "filtered_valid": int((f_valid & sel).sum()),
+                        "filtered_wrong": int((f_wrong & sel).sum()),
+                    }
+                )
         return {
             "frames": len(self._frames),
             "visible_frames": int(visible.sum()),
             "detected_visible": int((has & visible & ~wrong).sum()),
-            "rate": float((has & visible & ~wrong).sum() / visible.sum()) if visible.any()
+            "rate": float((has & visible & ~wrong).sum() / visible.sum())
+            if visible.any()
             else None,
             "wrong": int(wrong.sum()),
             "when_not_visible": int((has & ~visible & (tc >= self._t_airborne)).sum()),
+            "filtered_wrong": int((f_wrong & (tc >= self._t_airborne)).sum()),
             "by_depth": bins,
         }
 
@@ -371,5 +483,9 @@ class KinectFlightSource:
 
 def _rmse_cm(e: np.ndarray) -> dict[str, float]:
     r = np.sqrt(np.mean(e**2, axis=0))
-    return {"x": float(100 * r[0]), "y": float(100 * r[1]), "z": float(100 * r[2]),
-            "xyz": float(100 * np.sqrt(np.sum(r**2)))}
+    return {
+        "x": float(100 * r[0]),
+        "y": float(100 * r[1]),
+        "z": float(100 * r[2]),
+        "xyz": float(100 * np.sqrt(np.sum(r**2))),
+    }

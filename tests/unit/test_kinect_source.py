@@ -82,8 +82,9 @@ def test_scaled_intrinsics_keep_the_field_of_view() -> None:
     noise = replace(o.noise, intrinsics=k, window_px=5)
     floor = np.full((240, 320), 2.5, np.float32)
     B = np.full((240, 320), 2.5, np.float32)
-    res = Detector(opts.detector).detect(apply_kinect_noise(_disk(floor, k, p, 0.04), rng, noise),
-                                         B)
+    res = Detector(opts.detector).detect(
+        apply_kinect_noise(_disk(floor, k, p, 0.04), rng, noise), B
+    )
     assert res.chosen is not None and np.linalg.norm(res.chosen.p_K - p) < 0.01
 
 
@@ -125,8 +126,13 @@ def test_filter_rejects_a_blob_the_raw_detector_takes() -> None:
         tr.feed(DepthFrame(i / 30, i / 30 + 0.02, apply_kinect_noise(floor, rng)))
     p_W = np.array([0.1, 0.0, 1.0])
     for i in range(4, 24):
-        out = tr.feed(DepthFrame(i / 30, i / 30 + 0.02, apply_kinect_noise(
-            _disk(floor, KINECT_V1, to_K(p_W), 0.03), rng)))
+        out = tr.feed(
+            DepthFrame(
+                i / 30,
+                i / 30 + 0.02,
+                apply_kinect_noise(_disk(floor, KINECT_V1, to_K(p_W), 0.03), rng),
+            )
+        )
     ball = np.array([-0.25, 0.2, 1.3])
     z = _disk(_disk(floor, KINECT_V1, to_K(p_W), 0.03), KINECT_V1, to_K(ball), 0.03)
     raw, filt = tr.feed(DepthFrame(24 / 30, 24 / 30 + 0.02, apply_kinect_noise(z, rng)))
@@ -140,5 +146,27 @@ def test_filter_gate_is_the_chi2_quantile() -> None:
     from nanoflie.estimation.kinect import FilterOptions, PositionFilter
 
     assert PositionFilter().gate == pytest.approx(16.2662, abs=1e-3)  # chi2(3) at 0.999
-    assert PositionFilter(FilterOptions(gate_probability=0.5)).gate == pytest.approx(2.3660,
-                                                                                     abs=1e-3)
+    assert PositionFilter(FilterOptions(gate_probability=0.5)).gate == pytest.approx(
+        2.3660, abs=1e-3
+    )
+
+
+def test_range_sweep_only_steps_away_from_the_kinect() -> None:
+    """kinect_range: goals from 1 m to 5 m on the optical axis, never a step towards the Kinect.
+
+    A step towards it overshoots (about 0.3 m for 1 m under the thesis PID), which took the
+    vehicle inside the 0.8 m minimum range; steps away overshoot harmlessly.
+    """
+    from nanoflie.sim.sensors.kinect import kinect_mount
+
+    sc = load_scenario("kinect_range")
+    o = sc.pose_source.kinect
+    T_WtoK = np.linalg.inv(kinect_mount(o.mount, o.height_m, o.xy_m).T_KtoW)
+    to = sc.mission.takeoff
+    start = (sc.world.start_p[0], sc.world.start_p[1], to.height_m)
+    goals = np.array([start, *(s.goal for s in sc.mission.segments)])
+    p_K = goals @ T_WtoK[:3, :3].T + T_WtoK[:3, 3]
+    assert np.allclose(p_K[:, :2], 0.0, atol=1e-6)  # on the optical axis
+    depth = p_K[:, 2]
+    assert depth[0] == pytest.approx(1.0) and depth[-1] == pytest.approx(5.0)
+    assert np.all(np.diff(depth) > 0.0)
