@@ -22,6 +22,11 @@ pose_source:
     slam:
       init: {min_wait_s: 5.0}   # KF1 once the lift has settled (the baro window sees no motion)
       scale: {method: baro}
+    # lag compensation (docs/vislam.md): the SLAM's latest position, IMU-propagated from its
+    # capture time to now, then 0.24 s ahead at the IMU-aided velocity: the measured delay from
+    # a setpoint's send time to the vehicle's acceleration (benchmarks/kinect_table.py
+    # --vehicle-delay), the uplink included; delivered on the 100 Hz setpoint clock
+    predict: {mode: imu, velocity: filter, lead_s: 0.24, output_hz: 100}
 controller:
   kind: thesis_pid
 mission:
