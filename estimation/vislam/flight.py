@@ -239,7 +239,7 @@ class VislamFlightSource:
         self.counts["corrupt_false_alarm"] += detected and not frame.corrupt
         truth = self._truth.pop(frame.seq, None)
         t_ready = frame.t_receive + self.options.processing_latency_s
-        v_W = self.slam._R_StoW @ self.slam._v  # the SLAM's velocity (S frame) in W
+        v_W = self.slam.velocity_W
         restart = self.slam.counts["relocalisations"] != self._relocs
         self._relocs = self.slam.counts["relocalisations"]
         for p in poses:
@@ -251,7 +251,7 @@ class VislamFlightSource:
         if not poses and self.slam.state == "lost" and self.predictor is not None:
             self._out.append((t_ready, None, None, True))
         if self.predictor is not None:
-            self.predictor.R_StoW = self.slam._R_StoW
+            self.predictor.R_StoW = self.slam.R_StoW
         if self.ctx.observers:
             st = self.slam.stats[-1]
             self.ctx.emit(

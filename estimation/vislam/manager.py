@@ -160,6 +160,16 @@ class VisualInertialSlam:
         self._p_offset = np.zeros(3)  # p_W = R_StoW p_BinS + offset
 
     # --- buffers ----------------------------------------------------------------------------
+    @property
+    def R_StoW(self) -> np.ndarray:
+        """Rotation from the SLAM frame S to the world frame W of its poses."""
+        return self._R_StoW
+
+    @property
+    def velocity_W(self) -> np.ndarray:
+        """The tracker's velocity estimate (frame-to-frame differences, smoothed), in W."""
+        return self._R_StoW @ self._v
+
     def feed_attitude(self, msg: Attitude) -> None:
         self.attitude.add(msg.t, msg.q_WtoB_wxyz)
 
