@@ -5,11 +5,16 @@ Beyond the thesis (its sec. 8 "future work" asks for a Kalman or particle filter
 squared Mahalanobis distance exceeds the chi-square quantile (3 dof) at ``gate_probability``
 is rejected as a false positive. Without accepted measurements the filter predicts for up to
 ``max_coast_s``, then reports itself lost and re-initialises on the next detection.
+
+``prediction: imu`` (opt-in) changes only the delivered pose, not the gating: see
+:class:`~nanoflie.estimation.kinect.tracker.KinectTracker` and docs/kinect.md, "IMU-aided
+prediction".
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.special import gammaincinv
@@ -25,6 +30,12 @@ class FilterOptions:
     gate_probability: float = bounded(0.999, 0.5, 0.999999, "chi-square gate, 3 dof")
     max_coast_s: float = bounded(0.3, 0.0, 10.0, "predict this long without updates, then lost")
     output_lead_s: float = bounded(0.02, 0.0, 1.0, "predict past t_receive by the pipeline lag")
+    # ``cv``: the delivered pose is the filter's state at constant velocity; ``imu``: the
+    # filter's position at the last accepted frame, propagated with the onboard accelerometer
+    # to the newest IMU sample, then at the velocity of an IMU-driven filter (vislam.predict)
+    prediction: Literal["cv", "imu"] = "cv"
+    imu_accel_sigma_m_s2: float = bounded(1.0, 1e-3, 100.0, "imu: accelerometer + tilt error")
+    imu_gate_m: float = bounded(0.3, 0.0, 10.0, "imu: a larger innovation rebases its filter")
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,6 +92,7 @@ class PositionFilter:
         self.state: FilterState | None = None
         self.t_last_update: float | None = None
         self.rejected = 0
+        self.inits = 0  # (re-)initialisations: a new track starts
 
     @property
     def initialized(self) -> bool:
@@ -93,9 +105,11 @@ class PositionFilter:
     def _init(self, t: float, z_W: np.ndarray) -> None:
         o = self.opts
         P = np.diag([o.meas_sigma_m**2] * 3 + [o.init_velocity_sigma_m_s**2] * 3)
-        self.state = FilterState(t=float(t), p_W=np.asarray(z_W, float).copy(),
-                                 v_W=np.zeros(3), P=P)
+        self.state = FilterState(
+            t=float(t), p_W=np.asarray(z_W, float).copy(), v_W=np.zeros(3), P=P
+        )
         self.t_last_update = float(t)
+        self.inits += 1
 
     def step(self, t: float, candidates_W: list[np.ndarray]) -> int | None:
         """Predict to ``t`` and update with the best gated candidate; return its index.
@@ -127,8 +141,11 @@ class PositionFilter:
         return best
 
     def valid_at(self, t: float) -> bool:
-        return (self.state is not None and self.t_last_update is not None
-                and t - self.t_last_update <= self.opts.max_coast_s + self.opts.output_lead_s)
+        return (
+            self.state is not None
+            and self.t_last_update is not None
+            and t - self.t_last_update <= self.opts.max_coast_s + self.opts.output_lead_s
+        )
 
     def predict_position(self, t: float) -> np.ndarray:
         """Position extrapolated to ``t`` (no change to the filter)."""

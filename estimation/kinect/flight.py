@@ -34,7 +34,7 @@ from nanoflie.estimation.kinect.tracker import KinectTracker, KinectTrackerOptio
 from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions, add_kinect, kinect_mount
 
 from nanoflie.errors import ScenarioError
-from nanoflie.messages import Attitude, DepthFrame, PoseEstimate
+from nanoflie.messages import Attitude, DepthFrame, ImuSample, PoseEstimate
 from nanoflie.metrics import frame_time_stats
 
 if TYPE_CHECKING:
@@ -142,7 +142,8 @@ class KinectFlightSource:
         noise = replace(o.noise, intrinsics=k, window_px=max(1, (o.noise.window_px // s) | 1))
         rig_opts = KinectRigOptions(noise=noise, latency_s=o.lag_s, add_noise=o.add_noise)
         self.rig = KinectRig(ctx.world.model, CAMERA, rig_opts, ctx.rngs["kinect"])
-        self.tracker = KinectTracker(tracker_options(o))
+        # the world's gravity, removed from the accelerometer for filter.prediction: imu
+        self.tracker = KinectTracker(tracker_options(o), -float(ctx.world.model.opt.gravity[2]))
         self.T_KtoW_true = kinect_mount(o.mount, o.height_m, o.xy_m).T_KtoW
         to = sc.mission.takeoff
         self._t_airborne = to.wait_calibration_s + to.ramp_s
@@ -238,7 +239,7 @@ class KinectFlightSource:
         return [
             PoseEstimate(
                 t=t_out,
-                p_BinW=f.predict_position(t_out),
+                p_BinW=self.tracker.filter_position(t_out, t),
                 q_WtoB_wxyz=self.tracker.attitude_at(t_out),
                 source="kinect_filtered",
                 valid=True,
@@ -247,9 +248,14 @@ class KinectFlightSource:
         ]
 
     def feed_telemetry(self, messages: list[object]) -> None:
+        # attitudes first: an IMU sample is rotated by the attitude at its time
         for m in messages:
             if isinstance(m, Attitude):
                 self.tracker.feed(m)
+        if self.tracker.imu is not None:
+            for m in messages:
+                if isinstance(m, ImuSample):
+                    self.tracker.feed(m)
 
     def _move_clutter(self, t: float) -> None:
         for obj, mid in zip(self.opts.clutter, self._mocap_ids, strict=True):

@@ -241,12 +241,20 @@ class PosePredictor:
         """World-frame acceleration pieces over [t0, min(t1, newest IMU sample)]."""
         return [(dt, self.R_StoW @ a) for dt, a in self.accel.segments(t0, t1)]
 
-    def on_pose(self, t: float, p_W: np.ndarray, v_slam_W: np.ndarray) -> None:
+    def on_pose(
+        self, t: float, p_W: np.ndarray, v_slam_W: np.ndarray, z_W: np.ndarray | None = None
+    ) -> None:
+        """A new pose to propagate from; ``z_W`` corrects the filter instead of ``p_W``.
+
+        (The Kinect tracker propagates its own filter's position but corrects the IMU filter
+        with the measurement itself, whose noise is independent from frame to frame.)
+        """
         self.t_pose = float(t)
         self.p = np.asarray(p_W, float).copy()
         self.v_slam = np.asarray(v_slam_W, float).copy()
         rebase, self._rebase = self._rebase, False
-        self.v_filter = self.filter.update(t, self.p, self.v_slam, self.segments, rebase)
+        z = self.p if z_W is None else np.asarray(z_W, float)
+        self.v_filter = self.filter.update(t, z, self.v_slam, self.segments, rebase)
         self.v = self.v_filter if self.velocity == "filter" else self.v_slam
 
     def predict(
