@@ -67,6 +67,8 @@ SUITES: dict[str, tuple[Entry, ...]] = {
         Entry("hover_mocap", "hover_mocap", hover_s=12.0, seeds=(0, 1, 2)),
         Entry("hover_mocap_lag75", "hover_mocap_lag75", hover_s=12.0, seeds=(0, 1, 2)),
         Entry("waypoints_mocap", "waypoints_mocap", WAYPOINTS_5, seeds=(0,)),
+        Entry("hover_kinect", "hover_kinect", hover_s=12.0, seeds=(0,)),
+        Entry("hover_vislam", "hover_vislam", hover_s=15.0, seeds=(0,)),
     ),
     # A few seconds of flight, for the tests of this command.
     "smoke": (
