@@ -27,7 +27,7 @@ from nanoflie.control.pid import (
     wrap_deg,
 )
 
-from nanoflie.jit import njit
+from nanoflie.jit import array_property, njit
 
 ProfileName = Literal["cf1_2014", "cf2"]
 
@@ -206,16 +206,6 @@ class AttitudeRateController:
         return mix_kernel(float(thrust), o[4], o[5], -o[6], self.shift)
 
 
-def _out(i: int, doc: str) -> property:
-    def get(self: AttitudeRateController) -> float:
-        return float(self.out[i])
-
-    def set(self: AttitudeRateController, value: float) -> None:
-        self.out[i] = value
-
-    return property(get, set, doc=doc)
-
-
 for _i, (_name, _doc) in enumerate(
     (
         ("roll_rate_desired", "deg/s, from the attitude PID (or the rates action level)"),
@@ -227,7 +217,7 @@ for _i, (_name, _doc) in enumerate(
         ("out_yaw", "rate PID output, int16 range"),
     )
 ):
-    setattr(AttitudeRateController, _name, _out(_i, _doc))
+    setattr(AttitudeRateController, _name, array_property("out", _i, _doc))
 
 
 @njit

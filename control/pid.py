@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.jit import njit
+from nanoflie.jit import array_property, njit
 
 DerivativeMode = Literal["error", "measurement"]
 
@@ -55,18 +55,8 @@ class PidState:
         return f"PidState({vals}, primed={self.primed})"
 
 
-def _field(i: int) -> property:
-    def get(self: PidState) -> float:
-        return float(self.a[i])
-
-    def set(self: PidState, value: float) -> None:
-        self.a[i] = value
-
-    return property(get, set)
-
-
 for _i, _name in enumerate(_FIELDS):
-    setattr(PidState, _name, _field(_i))
+    setattr(PidState, _name, array_property("a", _i))
 
 
 @njit

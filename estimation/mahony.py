@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.jit import njit
+from nanoflie.jit import array_property, njit
 
 
 @dataclass(frozen=True)
@@ -69,18 +69,8 @@ class MahonyFilter:
         return mahony_euler(self.s)
 
 
-def _component(i: int) -> property:
-    def get(self: MahonyFilter) -> float:
-        return float(self.s[i])
-
-    def set(self: MahonyFilter, value: float) -> None:
-        self.s[i] = value
-
-    return property(get, set)
-
-
 for _i, _name in enumerate(("q0", "q1", "q2", "q3", "ifb_x", "ifb_y", "ifb_z")):
-    setattr(MahonyFilter, _name, _component(_i))
+    setattr(MahonyFilter, _name, array_property("s", _i))
 
 
 @njit

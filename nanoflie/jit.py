@@ -32,3 +32,15 @@ def njit(fn: F) -> F:
     if _numba is None:
         return fn
     return _numba.njit(cache=True)(fn)
+
+
+def array_property(array_attr: str, index: int, doc: str | None = None) -> property:
+    """A float attribute stored at ``getattr(obj, array_attr)[index]`` (a kernel's state)."""
+
+    def get(obj) -> float:
+        return float(getattr(obj, array_attr)[index])
+
+    def set(obj, value: float) -> None:
+        getattr(obj, array_attr)[index] = value
+
+    return property(get, set, doc=doc)
