@@ -21,6 +21,7 @@ import time
 import cv2
 import mujoco
 import numpy as np
+
 from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions
 from nanoflie.sim.sensors.pal_chain import InterferenceOptions
 from nanoflie.sim.sensors.pal_corruption import CorruptionOptions

@@ -18,6 +18,8 @@ import time
 from typing import Any
 
 import numpy as np
+
+import nanoflie  # noqa: F401  (selects the EGL backend before mujoco loads)
 from nanoflie.estimation.kinect import (
     KINECT_V1,
     BackgroundModel,
@@ -28,8 +30,6 @@ from nanoflie.estimation.kinect import (
     KinectTrackerOptions,
 )
 from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions, add_kinect, apply_kinect_noise
-
-import nanoflie  # noqa: F401  (selects the EGL backend before mujoco loads)
 
 
 def _stats(ms: list[float]) -> dict[str, float]:

@@ -1,6 +1,6 @@
 """Benchmark: the VI-SLAM, ms per 720x576 interlaced PAL frame (budget: median 20, p95 40).
 
-A scripted hand-held sequence (:mod:`nanoflie.estimation.vislam.synthetic`: held, lifted 1 m,
+A scripted hand-held sequence (:mod:`nanoflie.sim.vislam_scene`: held, lifted 1 m,
 then moved around) is rendered first with all camera artefacts; then the SLAM runs on it and
 every frame is timed, wall clock and the tracking thread's CPU time (which the load of other
 processes does not inflate). Bundle adjustment runs on its own thread (``mode: thread``); the
@@ -20,10 +20,11 @@ import os
 import time
 
 import numpy as np
+
 from nanoflie.estimation.vislam.alignment import ScaleOptions
 from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
 from nanoflie.estimation.vislam.optimiser import OptimiserOptions
-from nanoflie.estimation.vislam.synthetic import SequenceOptions, render_sequence, run_sequence
+from nanoflie.sim.vislam_scene import SequenceOptions, render_sequence, run_sequence
 
 
 def _stats(a) -> dict:

@@ -15,9 +15,9 @@ import time
 
 import gymnasium as gym
 import numpy as np
-from nanoflie.control.position import ThesisPositionController
 
 import nanoflie.envs  # noqa: F401  (registers the envs)
+from nanoflie.control.position import ThesisPositionController
 from nanoflie.envs.actions import unit_from_thrust
 from nanoflie.envs.observations import obs_slice
 from nanoflie.envs.options import EnvOptions, HoverOptions

@@ -31,7 +31,7 @@ COMMAND_MODULES: dict[str, tuple[str, str]] = {
     "sweep": ("nanoflie.sweep", "run a grid of scenario overrides x seeds"),
     "regress": ("nanoflie.regress", "compare short seeded runs with scenarios/baselines.json"),
     "record": ("nanoflie.record", "record a EuRoC-layout dataset from a simulated flight"),
-    "slam": ("nanoflie.estimation.vislam.offline", "run the VI-SLAM on a EuRoC-layout folder"),
+    "slam": ("nanoflie.sources.offline_slam", "run the VI-SLAM on a EuRoC-layout folder"),
     "report": ("nanoflie.report", "write an HTML report from run folders"),
     "snapshot": ("nanoflie.snapshot", "write PNGs of the simulated sensors"),
 }
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             return cmd_bench(args)
         if args.command == "serve":
-            from nanoflie.sim.crtp.server import main_serve
+            from nanoflie.serve import main_serve
 
             return main_serve(args.args)
         if args.command == "list":

@@ -91,7 +91,7 @@ class EurocDataset:
 
     def camera(self):
         """The cam0 camera model (FOV for nanoflie recordings, pinhole-radtan for EuRoC)."""
-        from nanoflie.estimation.camera_yaml import load_camera_yaml
+        from nanoflie.geometry.camera_yaml import load_camera_yaml
 
         if self.camera_yaml is None:
             raise ScenarioError("the dataset has no cam0/sensor.yaml", file=str(self.root))
@@ -159,7 +159,7 @@ def _baro(folder: Path) -> BaroSeries | None:
 
 
 def _cam_T_BS(cam_dir: Path) -> np.ndarray | None:
-    from nanoflie.estimation.camera_yaml import load_camera_calibration
+    from nanoflie.geometry.camera_yaml import load_camera_calibration
 
     sensor = cam_dir / "sensor.yaml"
     if sensor.exists():

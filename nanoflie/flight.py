@@ -19,30 +19,18 @@ from nanoflie.control.position import ThesisPositionController
 from nanoflie.control.predictive import PredictivePositionController
 from nanoflie.errors import ScenarioError
 from nanoflie.messages import Goal, PoseEstimate, Setpoint
+from nanoflie.rng import RandomStreams
 from nanoflie.scenario import Scenario
 from nanoflie.sim.crazyflie import SimCrazyflie
 from nanoflie.sim.world import World
 from nanoflie.sources import FlightContext, FlightObserver, source_factory
 
-STREAMS = (
-    "vehicle",
-    "disturbance",
-    "imu",
-    "uplink",
-    "downlink",
-    "pose",
-    "camera",
-    "kinect",
-    "baro",
-    "estimator",
-)
 LOG_DT = 0.01
 BARE_CF1_MASS_KG = 0.01846  # thesis Table 7.1: the Crazyflie without the camera payload
 
 
-def spawn_rngs(seed: int) -> dict[str, np.random.Generator]:
-    seqs = np.random.SeedSequence(seed).spawn(len(STREAMS))
-    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, seqs, strict=True)}
+def spawn_rngs(seed: int) -> RandomStreams:
+    return RandomStreams.spawn(seed)
 
 
 @dataclass

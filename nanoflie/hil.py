@@ -48,7 +48,7 @@ from nanoflie.sources import FlightContext, FlightObserver
 logger = logging.getLogger(__name__)
 
 MOCAP_OFFSET = 100  # as nanoflie.hardware.mocap.MOCAP_PORT_OFFSET
-TRUTH_OFFSET = 101  # as nanoflie.sim.crtp.server.TRUTH_PORT_OFFSET
+TRUTH_OFFSET = 101  # as nanoflie.serve.TRUTH_PORT_OFFSET
 
 
 @dataclass(frozen=True)

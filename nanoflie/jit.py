@@ -4,8 +4,8 @@ The firmware arithmetic (IMU noise, Mahony fusion, the PID cascade, the mixer an
 curve) is written once, as small functions on floats and float64 arrays. :func:`njit` compiles
 them with numba when it is installed; without numba, or with ``NUMBA_DISABLE_JIT=1``, the same
 functions run as plain Python with the same results, only slower. The Python classes
-(:class:`~nanoflie.estimation.mahony.MahonyFilter`,
-:class:`~nanoflie.control.firmware.AttitudeRateController`, ...) keep their state in arrays
+(:class:`~nanoflie.sim.firmware.mahony.MahonyFilter`,
+:class:`~nanoflie.sim.firmware.stabilizer.AttitudeRateController`, ...) keep their state in arrays
 and call these kernels, so the readable API and the compiled loop cannot drift apart.
 
 numba compiles without ``fastmath``: no reassociation and no fused multiply-add, so a kernel

@@ -60,3 +60,24 @@ class PositionController(Protocol):
     def reset(self) -> None: ...
 
     def update(self, pose: PoseEstimate, goal: Goal) -> Setpoint: ...
+
+
+@runtime_checkable
+class SensorStream(Protocol):
+    """One sensor's messages as the host receives them, simulated or from hardware.
+
+    A simulated stream renders on the sim clock: ``next_event_t`` is the flight time of its next
+    capture or arrival, and the loop steps the physics to it. A hardware stream is polled:
+    ``next_event_t`` is ``inf`` and ``poll`` returns what arrived since the last call. Times in
+    the messages are flight times (seconds since the flight's origin) in both cases.
+    """
+
+    name: str
+
+    def next_event_t(self) -> float: ...
+
+    def poll(self, t: float) -> list[object]:
+        """Messages (CameraFrame, DepthFrame, Baro, ...) received by flight time ``t``."""
+        ...
+
+    def close(self) -> None: ...

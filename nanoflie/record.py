@@ -3,7 +3,7 @@
 Layout under ``DIR/mav0/`` (timestamps are integer nanoseconds of sim time)::
 
     cam0/data/<t_ns>.png, data.csv   PAL frames (interlaced, all artefacts), t = t_capture
-    cam0/sensor.yaml                 FOV intrinsics, nanoflie schema (estimation/camera_yaml.py)
+    cam0/sensor.yaml                 FOV intrinsics, nanoflie schema (geometry/camera_yaml.py)
     cam0/T_BS.yaml                   camera pose in the body frame (EuRoC T_BS) and rate_hz
     cam0/timing.csv                  t_capture, t_receive, seq, corrupt of each written frame
     cam0/video.avi                   the same frames as MJPG at the camera rate
@@ -132,7 +132,7 @@ class EurocRecorder(FlightObserver):
 
         import cv2
 
-        from nanoflie.estimation.camera_yaml import save_camera_yaml
+        from nanoflie.geometry.camera_yaml import save_camera_yaml
         from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions
 
         opts = self.camera_options

@@ -20,11 +20,11 @@ from nanoflie.config import bounded, from_dict, set_path
 from nanoflie.control.position import ThesisPidOptions
 from nanoflie.control.predictive import PredictiveOptions
 from nanoflie.errors import ScenarioError
-from nanoflie.estimation.kinect.options import KinectSourceOptions
-from nanoflie.estimation.vislam.options import VislamSourceOptions
 from nanoflie.sim.crazyflie import VehicleOptions
 from nanoflie.sim.mocap import MocapOptions
 from nanoflie.sim.world import WorldOptions
+from nanoflie.sources.kinect_options import KinectSourceOptions
+from nanoflie.sources.vislam_options import VislamSourceOptions
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
-from nanoflie.control.firmware import AttitudeCommand, AttitudeRateController
 from nanoflie.envs.options import ActionLimits
 from nanoflie.messages import Setpoint
+from nanoflie.sim.firmware.stabilizer import AttitudeCommand, AttitudeRateController
 
 #: Names of the action components per level, in order.
 ACTION_NAMES: dict[str, tuple[str, ...]] = {

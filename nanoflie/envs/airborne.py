@@ -21,13 +21,13 @@ import numpy as np
 
 from nanoflie.envs.options import EnvOptions, RandomizationOptions, StartOptions
 from nanoflie.messages import Setpoint
+from nanoflie.rng import RandomStreams
 from nanoflie.sim.crazyflie import SimCrazyflie
 from nanoflie.sim.power import pwm_for_thrust
 from nanoflie.sim.world import World, WorldOptions
 
 G = 9.80665
 RAD = 180.0 / math.pi
-STREAMS = ("vehicle", "disturbance", "imu", "uplink", "downlink", "pose", "baro")
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,10 +101,9 @@ def sample_params(
     return EpisodeParams(*(lo + (hi - lo) * x for (lo, hi), x in zip(ranges, u, strict=True)))
 
 
-def spawn_streams(rng: np.random.Generator) -> dict[str, np.random.Generator]:
+def spawn_streams(rng: np.random.Generator) -> RandomStreams:
     """Independent generators for the vehicle's noise sources, seeded from ``rng``."""
-    seeds = rng.integers(0, 2**63 - 1, size=len(STREAMS))
-    return {name: np.random.default_rng(int(s)) for name, s in zip(STREAMS, seeds, strict=True)}
+    return RandomStreams.from_generator(rng)
 
 
 class VehicleFactory:

@@ -117,7 +117,7 @@ class FlightEnv(gym.Env):
             from dataclasses import replace
 
             mo = replace(o.mocap, lag_s=params.mocap_lag_s, noise_std_m=params.mocap_noise_m)
-            self._pose = MocapPose(veh, mo, streams["pose"])
+            self._pose = MocapPose(veh, mo, streams.pose)
         else:
             self._pose = IdealPose(veh)
         self._k = 0

@@ -221,7 +221,7 @@ class RerunObserver(FlightObserver):
         cam = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_CAMERA, KINECT_CAMERA)
         if cam < 0:
             return
-        from nanoflie.estimation.kinect.intrinsics import KinectIntrinsics
+        from nanoflie.geometry.kinect_intrinsics import KinectIntrinsics
 
         mujoco.mj_forward(world.model, world.data)
         k = KinectIntrinsics()

@@ -6,9 +6,9 @@ import threading
 
 import pytest
 from hil_common import free_port_triple
-from nanoflie.sim.crtp.server import SimServer
 
 from nanoflie.scenario import load_scenario
+from nanoflie.serve import SimServer
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,7 @@ from cflib.crazyflie import Crazyflie  # noqa: E402
 from cflib.crazyflie.log import LogConfig  # noqa: E402
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
 from cflib.crtp.udpdriver import UdpDriver  # noqa: E402
+
 from nanoflie.sim.crtp.bridge import FakeFirmware, RecordedSetpoint  # noqa: E402
 from nanoflie.sim.crtp.peer import CrtpPeer  # noqa: E402
 

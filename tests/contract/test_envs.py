@@ -156,18 +156,22 @@ def test_truncated_at_time_limit():
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_rates_level_tracks_body_rates(axis):
     """+a on axis i of the rates level turns the body about +x, +y, +z (FLU) at the commanded
-    rate: 0.3 of 200 deg/s for roll and pitch, 0.3 of 90 deg/s for yaw."""
+    rate: 0.3 of 200 deg/s for roll and pitch, 0.3 of 90 deg/s for yaw. The cross-axis rates
+    (motor imbalance, gusts) vary from episode to episode: they are averaged over four."""
     env = HoverEnv(action_level="rates")
-    env.reset(seed=1)
-    a = env.hover_action.copy()
-    a[axis] = 0.3
     cmd = np.radians(0.3 * (90.0 if axis == 2 else 200.0))
     steps = 15 if axis == 2 else 6  # yaw authority is low: it takes ~0.2 s to spin up
-    gyro = [env.step(a)[0][GYRO] for _ in range(steps)]
-    mean = np.mean(gyro[-3:], axis=0)
-    assert mean[axis] == pytest.approx(cmd, rel=0.35), mean
     others = [i for i in range(3) if i != axis]
-    assert np.all(np.abs(mean[others]) < 0.3 * cmd), mean
+    cross = []
+    for seed in range(4):
+        env.reset(seed=seed)
+        a = env.hover_action.copy()
+        a[axis] = 0.3
+        gyro = [env.step(a)[0][GYRO] for _ in range(steps)]
+        mean = np.mean(gyro[-3:], axis=0)
+        assert mean[axis] == pytest.approx(cmd, rel=0.35), (seed, mean)
+        cross.append(np.abs(mean[others]))
+    assert np.all(np.mean(cross, axis=0) < 0.3 * cmd), cross
 
 
 def test_setpoint_level_yawrate_is_clockwise():

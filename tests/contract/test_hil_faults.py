@@ -23,9 +23,9 @@ from hil_common import (  # noqa: E402
     client_env,
     free_port_triple,
 )
-from nanoflie.hardware.crazyflie import CflibOptions  # noqa: E402
 
 from nanoflie.errors import LinkError  # noqa: E402
+from nanoflie.hardware.crazyflie import CflibOptions  # noqa: E402
 from nanoflie.hil import HilOptions, fly_vehicle  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
 

@@ -4,9 +4,9 @@ import json
 from dataclasses import fields
 
 import pytest
-from nanoflie.control.position import ThesisPidOptions
 
 from nanoflie.cli import main
+from nanoflie.control.position import ThesisPidOptions
 from nanoflie.regress import DEFAULT_TOLERANCES, SUITES, compare, entry_metrics, flatten
 
 SPEC = {"scenario": "s", "overrides": [], "seeds": [0], "duration_s": None}

@@ -15,10 +15,10 @@ import pytest
 
 rr = pytest.importorskip("rerun")
 
-from nanoflie.estimation.kinect.detector import Detection, DetectionResult  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
 from nanoflie.cli import main  # noqa: E402
+from nanoflie.estimation.kinect.detector import Detection, DetectionResult  # noqa: E402
 from nanoflie.flight import fly  # noqa: E402
 from nanoflie.messages import Baro, CameraFrame  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
@@ -93,6 +93,7 @@ def kinect_world() -> SimpleNamespace:
     """A compiled MuJoCo scene with a ceiling Kinect, shaped like ``sim.world.World``."""
     import mujoco
     from dm_control import mjcf
+
     from nanoflie.sim.sensors.kinect import add_kinect
 
     root = mjcf.RootElement()

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import pytest
-from nanoflie.sim.sensors.baro import BaroOptions
 
 from nanoflie.cli import main
 from nanoflie.errors import ScenarioError
 from nanoflie.scenario import load_scenario
+from nanoflie.sim.sensors.baro import BaroOptions
 
 
 @pytest.mark.parametrize(

@@ -22,13 +22,13 @@ cflib_crtp = pytest.importorskip("cflib.crtp")
 
 from cflib.crazyflie import Crazyflie  # noqa: E402
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
-from nanoflie.hardware.crazyflie import CflibOptions, CflibVehicle  # noqa: E402
-from nanoflie.hardware.mocap import UdpMocapSource  # noqa: E402
-from nanoflie.sim.crtp.server import SimServer, main_serve, serve  # noqa: E402
 
 from nanoflie.errors import LinkError, ScenarioError  # noqa: E402
+from nanoflie.hardware.crazyflie import CflibOptions, CflibVehicle  # noqa: E402
+from nanoflie.hardware.mocap import UdpMocapSource  # noqa: E402
 from nanoflie.messages import Attitude, Battery, ImuSample, Setpoint  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
+from nanoflie.serve import SimServer, main_serve, serve  # noqa: E402
 
 if not cflib_crtp.CLASSES:
     cflib_crtp.init_drivers()

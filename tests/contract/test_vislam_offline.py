@@ -9,12 +9,12 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from nanoflie.estimation.camera_yaml import save_camera_yaml
-from nanoflie.estimation.vislam import offline
-from nanoflie.estimation.vislam.manager import R_CtoB_FORWARD
-from nanoflie.estimation.vislam.synthetic import SequenceOptions, render_sequence
 
 from nanoflie.errors import ScenarioError
+from nanoflie.estimation.vislam.manager import R_CtoB_FORWARD
+from nanoflie.geometry.camera_yaml import save_camera_yaml
+from nanoflie.sim.vislam_scene import SequenceOptions, render_sequence
+from nanoflie.sources import offline_slam as offline
 from nanoflie.trajectory import EurocState, Trajectory, read_tum, write_euroc_groundtruth
 
 
@@ -40,7 +40,7 @@ def _write_dataset(root, seq) -> None:
                             + ["0", "0", "0"]))
     (mav / "attitude0/data.csv").write_text("\n".join(att) + "\n")
     t = np.arange(0.0, seq.options.duration_s + 0.2, 0.005)
-    from nanoflie.estimation.vislam.synthetic import pose_at
+    from nanoflie.sim.vislam_scene import pose_at
 
     p = np.array([pose_at(x, seq.options)[0] for x in t])
     q = np.array([pose_at(x, seq.options)[1] for x in t])

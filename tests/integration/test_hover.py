@@ -40,11 +40,10 @@ def test_battery_drains_and_hover_throttle_rises():
 
 
 def test_watchdog_cuts_motors_when_setpoints_stop():
-    from nanoflie.sim.crazyflie import SimCrazyflie
-    from nanoflie.sim.world import World
-
     from nanoflie.flight import spawn_rngs
     from nanoflie.messages import Setpoint
+    from nanoflie.sim.crazyflie import SimCrazyflie
+    from nanoflie.sim.world import World
 
     sc = load_scenario("hover_mocap")
     v = SimCrazyflie(

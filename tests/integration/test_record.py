@@ -13,11 +13,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from nanoflie.estimation.camera_models import FovCamera
 
 from nanoflie.cli import main
 from nanoflie.dataset import load_euroc
 from nanoflie.flight import fly
+from nanoflie.geometry.camera_models import FovCamera
 from nanoflie.scenario import load_scenario
 
 DURATION = 3.0

@@ -10,12 +10,12 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from nanoflie.sim.sensors.kinect import add_kinect
 
 import nanoflie.flight as flight
 from nanoflie.dataset import load_euroc
 from nanoflie.record import EurocRecorder
 from nanoflie.scenario import load_scenario
+from nanoflie.sim.sensors.kinect import add_kinect
 from nanoflie.sources import MocapFlightSource
 
 

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from nanoflie.sim.sensors.baro import (
     CONVERSION_S,
     PRESSURE_RMS_PA,

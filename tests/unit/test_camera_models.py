@@ -10,7 +10,9 @@ import pytest
 from euroc_samples import EUROC_CAM0_YAML
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from nanoflie.estimation.camera_models import (
+
+from nanoflie.errors import ScenarioError
+from nanoflie.geometry.camera_models import (
     Camera,
     FovCamera,
     LensSpec,
@@ -21,13 +23,11 @@ from nanoflie.estimation.camera_models import (
     incidence_angle_deg,
     pal_fisheye_default,
 )
-from nanoflie.estimation.camera_yaml import (
+from nanoflie.geometry.camera_yaml import (
     load_camera_calibration,
     load_camera_yaml,
     save_camera_yaml,
 )
-
-from nanoflie.errors import ScenarioError
 
 EUROC = PinholeRadtanCamera(
     fx=458.654, fy=457.296, cx=367.215, cy=248.375,

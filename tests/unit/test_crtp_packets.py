@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from nanoflie.sim.crtp import logblocks as lb
 from nanoflie.sim.crtp.bridge import (
     FakeFirmware,

@@ -5,12 +5,12 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from nanoflie.control.commander import Commander
-from nanoflie.control.firmware import CF1_2014, CF2, AttitudeCommand, AttitudeRateController
-from nanoflie.control.mixer import mix_x
-from nanoflie.control.pid import PidGains, PidState, pid_step, saturate_int16, wrap_deg
 
 from nanoflie.messages import Setpoint
+from nanoflie.pid import PidGains, PidState, pid_step, saturate_int16, wrap_deg
+from nanoflie.sim.firmware.commander import Commander
+from nanoflie.sim.firmware.mixer import mix_x
+from nanoflie.sim.firmware.stabilizer import CF1_2014, CF2, AttitudeCommand, AttitudeRateController
 
 
 def firmware_2014(errors, dt, kp, ki, kd, ilim):
@@ -119,11 +119,10 @@ def test_cascade_pushes_towards_the_setpoint(profile):
 
 
 def _vehicle(firmware: str, seed: int):
-    from nanoflie.sim.crazyflie import SimCrazyflie
-    from nanoflie.sim.world import World
-
     from nanoflie.flight import spawn_rngs
     from nanoflie.scenario import load_scenario
+    from nanoflie.sim.crazyflie import SimCrazyflie
+    from nanoflie.sim.world import World
 
     sc = load_scenario("hover_mocap", [f"vehicle.firmware={firmware}"])
     world = World(sc.vehicle.model, sc.world, motor_time_constant_s=0.072)
@@ -161,10 +160,10 @@ def test_compiled_tick_equals_the_python_objects_bit_for_bit(firmware):
 def test_kernels_compiled_and_interpreted_give_the_same_bits():
     """numba compiles without fastmath: the kernels' Python source gives the same results."""
     import numpy as np
-    from nanoflie.control.firmware import attitude_kernel, rate_kernel
-    from nanoflie.estimation.mahony import mahony_euler, mahony_kernel
 
     from nanoflie.jit import ENABLED
+    from nanoflie.sim.firmware.mahony import mahony_euler, mahony_kernel
+    from nanoflie.sim.firmware.stabilizer import attitude_kernel, rate_kernel
 
     if not ENABLED:
         pytest.skip("numba is not installed or is disabled: only the Python path exists")

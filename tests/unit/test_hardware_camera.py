@@ -7,9 +7,9 @@ import time
 import cv2
 import numpy as np
 import pytest
-from nanoflie.hardware.camera import VideoCaptureOptions, VideoCaptureSource
 
 from nanoflie.errors import FrameError
+from nanoflie.hardware.camera import VideoCaptureOptions, VideoCaptureSource
 
 W, H, N = 64, 48, 12
 

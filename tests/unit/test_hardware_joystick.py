@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from nanoflie.hardware.joystick import (
     JoystickInput,
     JoystickModes,

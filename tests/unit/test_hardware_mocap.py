@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from nanoflie.estimation.mahony import MahonyFilter, MahonyOptions
+
 from nanoflie.hardware.crazyflie import (
     CflibOptions,
     check_link_budget,
@@ -25,6 +25,7 @@ from nanoflie.hardware.mocap import (
     qtm_body_to_pose,
     rotation_matrix_to_quat_wxyz,
 )
+from nanoflie.sim.firmware.mahony import MahonyFilter, MahonyOptions
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
 

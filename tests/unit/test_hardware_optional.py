@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 
 import pytest
-from nanoflie.hardware._optional import MissingDependencyError, require
 
 from nanoflie.errors import LinkError
+from nanoflie.hardware._optional import MissingDependencyError, require
 
 
 @pytest.fixture

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from nanoflie.estimation.kinect import KINECT_V1, KinectTracker, KinectTrackerOptions
-from nanoflie.estimation.vislam.predict import GRAVITY_M_S2
-from nanoflie.sim.sensors.kinect import apply_kinect_noise
 from scipy.spatial.transform import Rotation
 
 from nanoflie.config import from_dict
 from nanoflie.errors import ScenarioError
+from nanoflie.estimation.kinect import KINECT_V1, KinectTracker, KinectTrackerOptions
+from nanoflie.estimation.vislam.predict import GRAVITY_M_S2
 from nanoflie.messages import Attitude, DepthFrame, ImuSample
+from nanoflie.sim.sensors.kinect import apply_kinect_noise
 
 K = KINECT_V1
 VV, UU = np.mgrid[0 : K.height, 0 : K.width].astype(np.float64)

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from nanoflie.errors import FrameError, ScenarioError
 from nanoflie.sim.sensors.kinect import (
     KINECT_V1,
     KinectNoiseOptions,
@@ -18,8 +20,6 @@ from nanoflie.sim.sensors.kinect import (
     nguyen_axial_sigma_m,
     to_uint16_mm,
 )
-
-from nanoflie.errors import FrameError, ScenarioError
 
 H, W = KINECT_V1.height, KINECT_V1.width
 FB = KINECT_V1.fb_px_m
@@ -338,6 +338,7 @@ def test_coarser_depth_meshes_keep_the_vehicle_outline() -> None:
     ~1/4 px: against mujoco.Renderer with the model's meshes, only outline pixels differ."""
     import mujoco
     from dm_control import mjcf
+
     from nanoflie.models.vehicle import build_vehicle
     from nanoflie.sim.sensors.kinect import depth_tessellation
 

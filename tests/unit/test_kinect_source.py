@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from nanoflie.config import from_dict
+from nanoflie.errors import ScenarioError
 from nanoflie.estimation.kinect import KINECT_V1, Detector, KinectTracker
-from nanoflie.estimation.kinect.flight import (
+from nanoflie.messages import DepthFrame
+from nanoflie.scenario import load_scenario
+from nanoflie.sim.sensors.kinect import apply_kinect_noise
+from nanoflie.sources.kinect import (
     KinectFlightSource,
     scaled_intrinsics,
     track_position,
     tracker_options,
 )
-from nanoflie.estimation.kinect.options import KinectSourceOptions
-from nanoflie.sim.sensors.kinect import apply_kinect_noise
-
-from nanoflie.config import from_dict
-from nanoflie.errors import ScenarioError
-from nanoflie.messages import DepthFrame
-from nanoflie.scenario import load_scenario
+from nanoflie.sources.kinect_options import KinectSourceOptions
 
 
 def _disk(z: np.ndarray, k, p_K: np.ndarray, r: float) -> np.ndarray:
@@ -43,9 +43,8 @@ def test_options_are_validated() -> None:
 
 
 def _ctx_source(sc, world):
-    from nanoflie.sim.crazyflie import SimCrazyflie
-
     from nanoflie.flight import spawn_rngs
+    from nanoflie.sim.crazyflie import SimCrazyflie
     from nanoflie.sources import FlightContext
 
     rngs = spawn_rngs(0)

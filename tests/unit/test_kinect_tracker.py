@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from nanoflie.config import from_dict
+from nanoflie.errors import ScenarioError
 from nanoflie.estimation.kinect import (
     KINECT_V1,
     BackgroundModel,
@@ -19,11 +22,8 @@ from nanoflie.estimation.kinect import (
     estimate_extrinsic,
 )
 from nanoflie.estimation.kinect.calibration import CalibrationError
-from nanoflie.sim.sensors.kinect import apply_kinect_noise
-
-from nanoflie.config import from_dict
-from nanoflie.errors import ScenarioError
 from nanoflie.messages import Attitude, DepthFrame
+from nanoflie.sim.sensors.kinect import apply_kinect_noise
 
 K = KINECT_V1
 H, W = K.height, K.width

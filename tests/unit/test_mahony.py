@@ -3,7 +3,8 @@
 import math
 
 import numpy as np
-from nanoflie.estimation.mahony import GyroBiasCalibrator, MahonyFilter
+
+from nanoflie.sim.firmware.mahony import GyroBiasCalibrator, MahonyFilter
 
 
 def q_about_x(angle_rad):

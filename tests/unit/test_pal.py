@@ -12,6 +12,7 @@ import cv2
 import mujoco
 import numpy as np
 import pytest
+
 from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions, camera_point_C, clean_options
 from nanoflie.sim.sensors.pal_chain import (
     BorderOptions,
@@ -186,7 +187,7 @@ def _blobs(image: np.ndarray) -> np.ndarray:
 def scene():
     camera = PalCameraOptions()
     # place spheres 1 m out along the bearings of chosen pixels, incl. near the corners
-    from nanoflie.estimation.camera_models import pal_fisheye_default
+    from nanoflie.geometry.camera_models import pal_fisheye_default
 
     fisheye = pal_fisheye_default()
     targets = np.array([[359.5, 287.5], [60, 50], [670, 60], [55, 530], [680, 520], [200, 400],
@@ -369,6 +370,7 @@ def test_corrupted_frame_rate_follows_the_battery() -> None:
 def test_culling_leaves_the_frame_unchanged() -> None:
     """The vehicle's own hidden parts and the geoms outside the view are not drawn."""
     from dm_control import mjcf
+
     from nanoflie.models.vehicle import build_vehicle
 
     root = mjcf.from_xml_string(_TEXTURED_ROOM.replace(

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from nanoflie.sim.power import (
     Battery,
     BatteryOptions,

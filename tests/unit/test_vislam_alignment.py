@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from nanoflie.estimation.camera_models import pal_fisheye_default
+
 from nanoflie.estimation.vislam.alignment import (
     AttitudeBuffer,
     BaroBuffer,
@@ -14,7 +14,7 @@ from nanoflie.estimation.vislam.alignment import (
     map_scale,
 )
 from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
-
+from nanoflie.geometry.camera_models import pal_fisheye_default
 from nanoflie.messages import CameraFrame
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from nanoflie.estimation.camera_models import pal_fisheye_default
+
 from nanoflie.estimation.vislam import geometry as g
 from nanoflie.estimation.vislam.ransac import (
     AbsolutePoseOptions,
@@ -17,6 +17,7 @@ from nanoflie.estimation.vislam.ransac import (
     adaptive_ransac,
     sample_distinct,
 )
+from nanoflie.geometry.camera_models import pal_fisheye_default
 
 SEEDS = st.integers(0, 2**32 - 1)
 FAST = settings(max_examples=40, deadline=None)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
 from nanoflie.estimation.vislam.map import SlamMap
 from nanoflie.estimation.vislam.optimiser import (
     BundleAdjuster,
@@ -13,7 +15,6 @@ from nanoflie.estimation.vislam.optimiser import (
     merge,
     solve,
 )
-from scipy.spatial.transform import Rotation
 
 
 def _world(rng: np.random.Generator, noise_m: float):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
+
 from nanoflie.estimation.vislam.predict import (
     GRAVITY_M_S2,
     AccelBuffer,
@@ -12,7 +14,6 @@ from nanoflie.estimation.vislam.predict import (
     propagate,
     quat_to_R,
 )
-from scipy.spatial.transform import Rotation
 
 W = 2.0 * np.pi * 0.7  # a 0.7 Hz swing in x and y, like a hover limit cycle
 AMP = np.array([0.3, 0.2, 0.05])

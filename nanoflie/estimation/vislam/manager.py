@@ -1,0 +1,462 @@
+"""The VI-SLAM manager: orchestrates the stages, owns no algorithm (cf. open_vins' VioManager).
+
+``feed_attitude`` / ``feed_imu`` / ``feed_baro`` fill the buffers; ``feed_frame`` runs one
+frame through preprocessing, the front end, initialisation or tracking, keyframe insertion
+and the bundle-adjustment hand-off, and returns the pose (none for a rejected frame or while
+initialising or lost).
+
+Frames. S, the SLAM frame, is the frame of the onboard attitude estimate (gravity aligned,
+z up, the onboard yaw), metric after the scale initialisation, with its origin at the first
+keyframe's camera. The output world frame W is S shifted so that the body at the first
+keyframe sits at ``anchor_p_BinW`` and turned about z by ``anchor_yaw_deg`` minus the onboard
+yaw then (the start pose the vehicle is held at); without an anchor, W = S moved to the first
+keyframe's body.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from nanoflie.config import bounded
+from nanoflie.estimation.vislam.alignment import (
+    AttitudeBuffer,
+    BaroBuffer,
+    ScaleOptions,
+    map_scale,
+)
+from nanoflie.estimation.vislam.features import FeatureExtractor, FeatureOptions, camera_roll_deg
+from nanoflie.estimation.vislam.map import MapOptions, SlamMap
+from nanoflie.estimation.vislam.optimiser import (
+    BundleAdjuster,
+    OptimiserOptions,
+    build_problem,
+    merge,
+    solve,
+)
+from nanoflie.estimation.vislam.preprocess import PreprocessOptions, Preprocessor
+from nanoflie.estimation.vislam.tracker import (
+    Frame,
+    Initialiser,
+    InitOptions,
+    TrackOptions,
+    TrackResult,
+    focal_px,
+    keyframe_disparity_deg,
+    new_landmarks,
+    track,
+)
+from nanoflie.geometry.camera_models import Camera
+from nanoflie.messages import Attitude, Baro, CameraFrame, ImuSample, PoseEstimate
+
+# camera C (x right, y down, z forward) on a forward-looking body B (x forward, y left, z up)
+R_CtoB_FORWARD = ((0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0))
+
+
+@dataclass(frozen=True)
+class SlamOptions:
+    """The whole pipeline; each stage has its own options."""
+
+    preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
+    features: FeatureOptions = field(default_factory=FeatureOptions)
+    init: InitOptions = field(default_factory=InitOptions)
+    track: TrackOptions = field(default_factory=TrackOptions)
+    map: MapOptions = field(default_factory=MapOptions)
+    optimiser: OptimiserOptions = field(default_factory=OptimiserOptions)
+    scale: ScaleOptions = field(default_factory=ScaleOptions)
+    capture_lag_s: float = bounded(0.021, 0.0, 1.0, "estimate: t_capture = t_receive - lag")
+    use_frame_capture_time: bool = False  # trust CameraFrame.t_capture (recorded datasets)
+    frame_period_s: float = bounded(0.04, 0.0, 1.0, "nominal; 0: no timestamp filter")
+    timestamp_window: int = bounded(50, 1, 100000, "frames averaged by the timestamp filter")
+    R_CtoB: tuple[tuple[float, float, float], ...] = R_CtoB_FORWARD
+    p_CinB: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    anchor_p_BinW: tuple[float, float, float] | None = None
+    anchor_yaw_deg: float | None = None
+
+
+@dataclass
+class FrameStats:
+    """One frame's counts and per-stage times (ms)."""
+
+    t: float
+    state: str
+    features: int = 0
+    matches: int = 0
+    inliers: int = 0
+    compared: int = 0
+    possible: int = 0
+    keyframe: bool = False
+    ms: dict[str, float] = field(default_factory=dict)
+
+
+def _stats(a: np.ndarray) -> dict:
+    return {"p50": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "max": float(a.max())}
+
+
+def quat_to_R(q_wxyz: np.ndarray) -> np.ndarray:
+    w, x, y, z = q_wxyz
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+def R_to_quat(R: np.ndarray) -> np.ndarray:
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    q = np.array([w, x, y, z])
+    return q if q[0] >= 0 else -q
+
+
+def yaw_of(R: np.ndarray) -> float:
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def Rz(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class VisualInertialSlam:
+    """Monocular keyframe VI-SLAM with an IMU rotation prior and barometric scale."""
+
+    def __init__(self, camera: Camera, options: SlamOptions | None = None,
+                 rng: np.random.Generator | None = None, name: str = "vislam"):
+        if rng is None:
+            raise ValueError("VisualInertialSlam needs an explicit numpy.random.Generator")
+        self.options = o = options or SlamOptions()
+        self.camera = camera
+        self.name = name
+        self.rng = rng
+        self.focal = focal_px(camera)
+        self.R_CtoB = np.asarray(o.R_CtoB, float)
+        self.p_CinB = np.asarray(o.p_CinB, float)
+        self.preprocess = Preprocessor(o.preprocess)
+        self.frontend = FeatureExtractor(camera, o.features)
+        self.map = SlamMap(o.map)
+        self.ba = BundleAdjuster(o.optimiser)
+        self.attitude = AttitudeBuffer()
+        self.baro = BaroBuffer()
+        self.initialiser = Initialiser(o.init, self.focal, rng)
+        self.state = "init"
+        self.stats: list[FrameStats] = []
+        self.counts = {"frames": 0, "corrupt": 0, "no_attitude": 0, "lost_frames": 0,
+                       "relocalisations": 0, "keyframes": 0, "imu": 0, "init_attempts": 0,
+                       "out_of_order": 0}
+        self.scale = None
+        self.last_features = None
+        self._offsets: deque[float] = deque()
+        self._last_frame_t = -math.inf
+        self._last_R: np.ndarray | None = None
+        self._last_p: np.ndarray | None = None
+        self._last_t = 0.0
+        self._v = np.zeros(3)
+        self._last_kf_t = -math.inf
+        self._R_StoW = np.eye(3)
+        self._p_offset = np.zeros(3)  # p_W = R_StoW p_BinS + offset
+
+    # --- buffers ----------------------------------------------------------------------------
+    @property
+    def R_StoW(self) -> np.ndarray:
+        """Rotation from the SLAM frame S to the world frame W of its poses."""
+        return self._R_StoW
+
+    @property
+    def velocity_W(self) -> np.ndarray:
+        """The tracker's velocity estimate (frame-to-frame differences, smoothed), in W."""
+        return self._R_StoW @ self._v
+
+    def feed_attitude(self, msg: Attitude) -> None:
+        self.attitude.add(msg.t, msg.q_WtoB_wxyz)
+
+    def feed_imu(self, msg: ImuSample) -> None:
+        self.counts["imu"] += 1  # the attitude estimate already integrates the gyro
+
+    def feed_baro(self, msg: Baro, reference: bool = False) -> None:
+        self.baro.add(msg.t, msg.asl_m, reference)
+
+    def feed(self, messages: Iterable[object]) -> None:
+        for msg in messages:
+            if isinstance(msg, Attitude):
+                self.feed_attitude(msg)
+            elif isinstance(msg, ImuSample):
+                self.feed_imu(msg)
+            elif isinstance(msg, Baro):
+                self.feed_baro(msg)
+
+    # --- frames -----------------------------------------------------------------------------
+    def frame_time(self, frame: CameraFrame) -> float:
+        """Capture-time estimate of a frame.
+
+        The camera runs on its own clock at ``frame_period_s``; the lag to the host varies
+        (21 +/- 11 ms). The filter fits ``t_receive = seq * period + offset + lag`` over the
+        last ``timestamp_window`` frames and returns ``seq * period + offset``, which removes
+        the lag's jitter; without it, ``t_receive - capture_lag_s``.
+        """
+        o = self.options
+        if o.use_frame_capture_time:
+            return frame.t_capture
+        if o.frame_period_s <= 0:
+            return frame.t_receive - o.capture_lag_s
+        nominal = frame.seq * o.frame_period_s
+        self._offsets.append(frame.t_receive - nominal)
+        if len(self._offsets) > o.timestamp_window:
+            self._offsets.popleft()
+        return nominal + float(np.mean(self._offsets)) - o.capture_lag_s
+
+    def feed_frame(self, frame: CameraFrame) -> list[PoseEstimate]:
+        t = self.frame_time(frame)
+        st = FrameStats(t, self.state)
+        self.stats.append(st)
+        self.counts["frames"] += 1
+        if t <= self._last_frame_t:  # overtaken by a later frame on the link: too old now
+            self.counts["out_of_order"] += 1
+            st.state = "out_of_order"
+            return []
+        self._last_frame_t = t
+        t0 = time.perf_counter()
+        cpu0 = time.thread_time()
+        result = self.ba.poll()
+        if result is not None:
+            merge(self.map, result, self.options.map.cull_max_error_deg)
+        t1 = time.perf_counter()
+        pre = self.preprocess(frame.image, frame.interlaced)
+        t2 = time.perf_counter()
+        st.ms.update(merge=(t1 - t0) * 1e3, preprocess=(t2 - t1) * 1e3)
+        if pre.corrupt:
+            self.counts["corrupt"] += 1
+            st.state = "corrupt"
+            st.ms["total"] = (t2 - t0) * 1e3
+            return []
+        q = self.attitude.at(t)
+        if q is None:
+            self.counts["no_attitude"] += 1
+            st.state = "no_attitude"
+            return []
+        R_CtoS = quat_to_R(q) @ self.R_CtoB
+        feats = self.frontend.extract(pre.image, self.preprocess.mask, camera_roll_deg(R_CtoS))
+        t3 = time.perf_counter()
+        st.features = len(feats)
+        self.last_features = feats
+        st.ms["features"] = (t3 - t2) * 1e3
+        fr = Frame(t, R_CtoS, feats, feats.f_C @ R_CtoS.T)
+        if self.state == "init":
+            out = self._initialise(fr, st)
+        else:
+            out = self._track(fr, st)
+        st.ms["total"] = (time.perf_counter() - t0) * 1e3
+        st.ms["cpu"] = (time.thread_time() - cpu0) * 1e3
+        return out
+
+    def _initialise(self, fr: Frame, st: FrameStats) -> list[PoseEstimate]:
+        t0 = time.perf_counter()
+        res = self.initialiser.step(fr)
+        st.matches = self.initialiser.tracked
+        self.counts["init_attempts"] = self.initialiser.attempts
+        st.ms["init"] = (time.perf_counter() - t0) * 1e3
+        if res is None:
+            return []
+        o = self.options
+        dz = None
+        a0 = self.baro.altitude(res.ref.t, o.scale.baro_window_s)
+        a1 = self.baro.altitude(res.cur.t, o.scale.baro_window_s)
+        if a0 is not None and a1 is not None:
+            dz = a1 - a0
+        depths = np.linalg.norm(res.points_ref_C, axis=1)
+        self.scale = map_scale(o.scale, res.t_unit_S, depths, dz)
+        s = self.scale.scale
+        m = self.map
+        c0 = np.zeros(3)
+        c1 = s * res.t_unit_S
+        with m.lock:
+            kf0 = m.add_keyframe(res.ref.t, res.ref.R_CtoS, c0, res.ref.feats.uv,
+                                 res.ref.feats.f_C, res.ref.feats.desc)
+            kf1 = m.add_keyframe(res.cur.t, res.cur.R_CtoS, c1, res.cur.feats.uv,
+                                 res.cur.feats.f_C, res.cur.feats.desc)
+            X = c0 + (s * res.points_ref_C) @ res.ref.R_CtoS.T
+            for k in range(len(X)):
+                lm = m.add_landmark(X[k], res.cur.feats.desc[res.i_cur[k]])
+                m.associate(kf0, int(res.i_ref[k]), lm.id)
+                m.associate(kf1, int(res.i_cur[k]), lm.id)
+        self.counts["keyframes"] += 2
+        c1 = self._refine_first_map(kf0, kf1, res, dz)
+        self._anchor(res.ref.R_CtoS, c0)
+        self._submit_ba()
+        self.state = "tracking"
+        R1 = self.map.keyframes[kf1.id].R_CtoS
+        self._set_pose(fr.t, R1, c1, reset_velocity=True)
+        self._last_kf_t = fr.t
+        st.state, st.inliers, st.keyframe = "initialised", len(X), True
+        return [self._pose_estimate(fr.t, R1, c1)]
+
+    def _refine_first_map(self, kf0, kf1, res, dz: float | None) -> np.ndarray:
+        """Two-view bundle adjustment (second pose free), then the scale again on its result.
+
+        The IMU's relative rotation is only good to a fraction of a degree, which biases the
+        first triangulation's depths; the refined baseline direction and depths give the scale.
+        """
+        o = self.options
+        if not o.optimiser.enabled or o.optimiser.init_iterations == 0:
+            return kf1.p_CinS
+        opts = dataclasses.replace(o.optimiser, fixed_keyframes=1,
+                                   max_nfev=o.optimiser.init_iterations)
+        prob = build_problem(self.map, opts)
+        if prob is None:
+            return kf1.p_CinS
+        merge(self.map, solve(prob, opts), o.map.cull_max_error_deg)
+        m = self.map
+        with m.lock:
+            base = m.keyframes[kf1.id].p_CinS - m.keyframes[kf0.id].p_CinS
+            length = float(np.linalg.norm(base))
+            if length <= 0:
+                return kf1.p_CinS
+            pts = np.array([lm.p_inS for lm in m.landmarks.values()])
+            depths = np.linalg.norm(pts - m.keyframes[kf0.id].p_CinS, axis=1) / length
+            self.scale = map_scale(o.scale, base / length, depths, dz)
+            k = self.scale.scale / length
+            origin = m.keyframes[kf0.id].p_CinS.copy()
+            for kf in (m.keyframes[kf0.id], m.keyframes[kf1.id]):
+                kf.p_CinS = origin + k * (kf.p_CinS - origin)
+            for lm in m.landmarks.values():
+                lm.p_inS = origin + k * (lm.p_inS - origin)
+            return m.keyframes[kf1.id].p_CinS.copy()
+
+    def _anchor(self, R_CtoS0: np.ndarray, c0: np.ndarray) -> None:
+        o = self.options
+        R_BtoS0 = R_CtoS0 @ self.R_CtoB.T
+        p_B0inS = c0 - R_BtoS0 @ self.p_CinB
+        yaw = 0.0
+        if o.anchor_yaw_deg is not None:
+            yaw = math.radians(o.anchor_yaw_deg) - yaw_of(R_BtoS0)
+        self._R_StoW = Rz(yaw)
+        p_anchor = np.zeros(3) if o.anchor_p_BinW is None else np.asarray(o.anchor_p_BinW, float)
+        self._p_offset = p_anchor - self._R_StoW @ p_B0inS
+
+    def _track(self, fr: Frame, st: FrameStats) -> list[PoseEstimate]:
+        o = self.options.track
+        t0 = time.perf_counter()
+        dt = max(fr.t - self._last_t, 0.0)
+        lost = self.state == "lost"
+        if lost:
+            kfs = self.map.recent_keyframes(o.reloc_keyframes)
+            p_pred, window = self._last_p, o.reloc_window_deg
+        else:
+            kfs = self.map.recent_keyframes(o.local_keyframes)
+            p_pred = self._last_p + o.velocity_damping * self._v * dt
+            window = o.window_deg
+        tr = track(self.map, fr, p_pred, kfs, window, o, self.focal, self.camera, self.rng)
+        if not tr.ok and not lost:  # one more try, as a relocalisation
+            kfs = self.map.recent_keyframes(o.reloc_keyframes)
+            tr = track(self.map, fr, self._last_p, kfs, o.reloc_window_deg, o, self.focal,
+                       self.camera, self.rng)
+            lost = True
+        t1 = time.perf_counter()
+        st.ms["track"] = (t1 - t0) * 1e3
+        st.matches, st.inliers = tr.matches, tr.inliers
+        st.compared, st.possible = tr.compared, tr.possible
+        if not tr.ok:
+            self.state = st.state = "lost"
+            self.counts["lost_frames"] += 1
+            return []
+        if lost:
+            self.counts["relocalisations"] += 1
+            self._v[:] = 0.0
+        self.state = st.state = "tracking"
+        self._set_pose(fr.t, tr.R_CtoS, tr.p_CinS, reset_velocity=lost)
+        if self._need_keyframe(fr, tr):
+            self._add_keyframe(fr, tr)
+            st.keyframe = True
+        st.ms["keyframe"] = (time.perf_counter() - t1) * 1e3
+        return [self._pose_estimate(fr.t, tr.R_CtoS, tr.p_CinS)]
+
+    def _need_keyframe(self, fr: Frame, tr: TrackResult) -> bool:
+        o = self.options.track
+        if fr.t - self._last_kf_t < o.kf_min_interval_s or not self.map.keyframes:
+            return False
+        last = self.map.keyframes[max(self.map.keyframes)]
+        disp, frac = keyframe_disparity_deg(self.map, last, tr, tr.R_CtoS, fr.feats.f_C)
+        if disp >= o.kf_disparity_deg or frac < o.kf_min_tracked_frac:
+            return True
+        return (tr.inliers < o.kf_min_inliers
+                and fr.t - self._last_kf_t >= o.kf_min_interval_thin_s)
+
+    def _add_keyframe(self, fr: Frame, tr: TrackResult) -> None:
+        m = self.map
+        with m.lock:
+            previous = m.recent_keyframes(self.options.track.triangulate_with)[::-1]
+            kf = m.add_keyframe(fr.t, tr.R_CtoS, tr.p_CinS, fr.feats.uv, fr.feats.f_C,
+                                fr.feats.desc)
+            for lm_id, feat in zip(tr.lm_ids, tr.feat_idx, strict=True):
+                if int(lm_id) in m.landmarks:
+                    m.associate(kf, int(feat), int(lm_id))
+                    m.landmarks[int(lm_id)].desc = fr.feats.desc[feat].copy()
+        for prev in previous:  # newest first; each takes the features still unmatched
+            new_landmarks(m, prev, kf, self.options.track, self.focal)
+        with m.lock:
+            m.cull()
+        self.counts["keyframes"] += 1
+        self._last_kf_t = fr.t
+        self._submit_ba()
+
+    def _submit_ba(self) -> None:
+        if not self.options.optimiser.enabled or self.ba.busy:
+            return
+        prob = build_problem(self.map, self.options.optimiser)
+        if prob is not None:
+            self.ba.submit(prob)
+
+    def _set_pose(self, t: float, R: np.ndarray, p: np.ndarray, reset_velocity: bool) -> None:
+        if self._last_p is not None and not reset_velocity and t > self._last_t:
+            v = (p - self._last_p) / (t - self._last_t)
+            self._v = 0.5 * self._v + 0.5 * v
+        elif reset_velocity:
+            self._v = np.zeros(3)
+        self._last_R, self._last_p, self._last_t = R, np.asarray(p, float).copy(), t
+
+    def _pose_estimate(self, t: float, R_CtoS: np.ndarray, p_CinS: np.ndarray) -> PoseEstimate:
+        R_BtoS = R_CtoS @ self.R_CtoB.T
+        p_BinS = p_CinS - R_BtoS @ self.p_CinB
+        p_W = self._R_StoW @ p_BinS + self._p_offset
+        q = R_to_quat(self._R_StoW @ R_BtoS)
+        return PoseEstimate(t, p_W, q, self.name, True)
+
+    # --- reporting --------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """Counts, per-stage timing (ms) and per-frame means, JSON-serialisable."""
+        stats = [s for s in self.stats if "total" in s.ms]
+        out: dict = dict(self.counts)
+        out["state"] = self.state
+        out["landmarks"] = len(self.map.landmarks)
+        out["culled"] = self.map.culled
+        out["ba_runs"] = self.ba.runs
+        if self.ba.wall_ms:
+            out["ba_ms"] = {"p50": float(np.median(self.ba.wall_ms)),
+                            "max": float(np.max(self.ba.wall_ms))}
+        if self.scale is not None:
+            out["scale"] = {"method": self.scale.method, "scale": self.scale.scale,
+                            "dz_baro_m": self.scale.dz_baro_m}
+        if stats:
+            total = np.array([s.ms["total"] for s in stats])
+            out["frame_ms"] = _stats(total)
+            cpu = np.array([s.ms["cpu"] for s in stats if "cpu" in s.ms])
+            if len(cpu):
+                out["frame_cpu_ms"] = _stats(cpu)  # this thread's CPU time: load-independent
+            stages = sorted({k for s in stats for k in s.ms})
+            out["stage_ms_mean"] = {k: float(np.mean([s.ms[k] for s in stats if k in s.ms]))
+                                    for k in stages}
+            tracked = [s for s in stats if s.state == "tracking"]
+            if tracked:
+                out["per_frame_mean"] = {
+                    k: float(np.mean([getattr(s, k) for s in tracked]))
+                    for k in ("features", "matches", "inliers")}
+                comp = sum(s.compared for s in tracked)
+                poss = sum(s.possible for s in tracked)
+                out["gating_compared_frac"] = comp / poss if poss else None
+        return out
+
+    def close(self) -> None:
+        self.ba.close()

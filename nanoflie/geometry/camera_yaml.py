@@ -1,0 +1,176 @@
+"""Camera calibration files: nanoflie's own schema, and EuRoC's ``sensor.yaml``.
+
+nanoflie schema (written by :func:`save_camera_yaml`)::
+
+    model: fov                 # fov | pinhole-radtan
+    width: 720                 # px
+    height: 576                # px
+    intrinsics: [fx, fy, cx, cy]   # px, OpenCV pixel centres
+    omega: 0.93                # rad, model fov only
+    distortion: [k1, k2, p1, p2]   # model pinhole-radtan only
+
+EuRoC ``sensor.yaml`` (read only): ``camera_model: pinhole``, ``intrinsics: [fu, fv, cu, cv]``,
+``distortion_model: radial-tangential``, ``distortion_coefficients: [k1, k2, p1, p2]``,
+``resolution: [width, height]`` and ``T_BS: {rows: 4, cols: 4, data: [16 values]}``, the pose of
+the sensor in the body frame (p_B = T_BS p_S).
+
+Anything malformed raises :class:`~nanoflie.errors.ScenarioError` naming the file, the key and
+what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from nanoflie.errors import ScenarioError
+from nanoflie.geometry.camera_models import Camera, FovCamera, PinholeRadtanCamera
+
+MODELS = ("fov", "pinhole-radtan")
+_OWN_KEYS = {
+    "fov": {"model", "width", "height", "intrinsics", "omega"},
+    "pinhole-radtan": {"model", "width", "height", "intrinsics", "distortion"},
+}
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """A camera model plus, where the file has it, the sensor pose in the body (EuRoC T_BS)."""
+
+    camera: Camera
+    T_BS: np.ndarray | None = None  # (4, 4), p_B = T_BS @ p_S
+    rate_hz: float | None = None
+
+
+def save_camera_yaml(path: str | Path, cam: Camera) -> None:
+    """Write ``cam`` in nanoflie's schema (see the module docstring)."""
+    if isinstance(cam, FovCamera):
+        doc: dict[str, Any] = {
+            "model": "fov",
+            "width": int(cam.width),
+            "height": int(cam.height),
+            "intrinsics": [float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)],
+            "omega": float(cam.omega),
+        }
+    elif isinstance(cam, PinholeRadtanCamera):
+        doc = {
+            "model": "pinhole-radtan",
+            "width": int(cam.width),
+            "height": int(cam.height),
+            "intrinsics": [float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)],
+            "distortion": [float(cam.k1), float(cam.k2), float(cam.p1), float(cam.p2)],
+        }
+    else:
+        raise TypeError(f"cannot save a {type(cam).__name__}; allowed: FovCamera, "
+                        "PinholeRadtanCamera")
+    Path(path).write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+def load_camera_yaml(path: str | Path) -> Camera:
+    """Read a camera model from nanoflie's schema or from EuRoC's ``sensor.yaml``."""
+    return load_camera_calibration(path).camera
+
+
+def load_camera_calibration(path: str | Path) -> CameraCalibration:
+    """Like :func:`load_camera_yaml`, keeping EuRoC's ``T_BS`` and ``rate_hz`` when present."""
+    file = str(path)
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read the camera file ({exc.strerror})", file=file) from exc
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"not valid YAML: {exc}", file=file) from exc
+    if not isinstance(doc, dict):
+        raise ScenarioError("expected a mapping with 'model' (nanoflie) or 'camera_model' "
+                            "(EuRoC sensor.yaml)", file=file)
+    if "camera_model" in doc:
+        return _load_euroc(doc, file)
+    return CameraCalibration(camera=_load_own(doc, file))
+
+
+def _numbers(doc: dict, key: str, n: int, file: str, what: str, prefix: str = "") -> list[float]:
+    full_key = f"{prefix}{key}"
+    if key not in doc:
+        raise ScenarioError(f"missing; expected {what}", file=file, key=full_key)
+    value = doc[key]
+    ok = isinstance(value, (list, tuple)) and len(value) == n and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    )
+    if not ok:
+        raise ScenarioError(f"expected {what} ({n} finite numbers), got {value!r}", file=file,
+                            key=full_key)
+    return [float(v) for v in value]
+
+
+def _size(doc: dict, key: str, file: str) -> int:
+    value = doc.get(key)
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ScenarioError(f"expected a positive integer number of pixels, got {value!r}",
+                            file=file, key=key)
+    return value
+
+
+def _load_own(doc: dict, file: str) -> Camera:
+    model = doc.get("model")
+    if model not in MODELS:
+        raise ScenarioError(f"{model!r} is not allowed; allowed: {', '.join(MODELS)}", file=file,
+                            key="model")
+    unknown = sorted(set(doc) - _OWN_KEYS[model])
+    if unknown:
+        raise ScenarioError(f"unknown key for model {model}; allowed: "
+                            f"{', '.join(sorted(_OWN_KEYS[model]))}", file=file, key=unknown[0])
+    width, height = _size(doc, "width", file), _size(doc, "height", file)
+    fx, fy, cx, cy = _numbers(doc, "intrinsics", 4, file, "[fx, fy, cx, cy] in px")
+    if fx <= 0 or fy <= 0:
+        raise ScenarioError(f"focal lengths must be positive, got fx={fx}, fy={fy}", file=file,
+                            key="intrinsics")
+    if model == "fov":
+        omega = doc.get("omega")
+        if isinstance(omega, bool) or not isinstance(omega, (int, float)) or not (
+                0.0 <= omega < math.pi):
+            raise ScenarioError(f"expected omega in rad, 0 <= omega < pi, got {omega!r}",
+                                file=file, key="omega")
+        return FovCamera(width, height, fx, fy, cx, cy, float(omega))
+    k1, k2, p1, p2 = _numbers(doc, "distortion", 4, file, "[k1, k2, p1, p2]")
+    return PinholeRadtanCamera(fx, fy, cx, cy, k1, k2, p1, p2, width, height)
+
+
+def _load_euroc(doc: dict, file: str) -> CameraCalibration:
+    if doc["camera_model"] != "pinhole":
+        raise ScenarioError(f"{doc['camera_model']!r} is not supported; allowed: pinhole",
+                            file=file, key="camera_model")
+    dist_model = doc.get("distortion_model")
+    if dist_model != "radial-tangential":
+        raise ScenarioError(f"{dist_model!r} is not supported; allowed: radial-tangential",
+                            file=file, key="distortion_model")
+    fx, fy, cx, cy = _numbers(doc, "intrinsics", 4, file, "[fu, fv, cu, cv] in px")
+    k1, k2, p1, p2 = _numbers(doc, "distortion_coefficients", 4, file, "[k1, k2, p1, p2]")
+    width, height = _numbers(doc, "resolution", 2, file, "[width, height] in px")
+    if not (width.is_integer() and height.is_integer() and width > 0 and height > 0):
+        raise ScenarioError(f"expected positive integers, got {doc['resolution']!r}", file=file,
+                            key="resolution")
+    if fx <= 0 or fy <= 0:
+        raise ScenarioError(f"focal lengths must be positive, got fu={fx}, fv={fy}", file=file,
+                            key="intrinsics")
+    camera = PinholeRadtanCamera(fx, fy, cx, cy, k1, k2, p1, p2, int(width), int(height))
+    T_BS = None
+    if "T_BS" in doc:
+        t = doc["T_BS"]
+        if not isinstance(t, dict) or t.get("rows") != 4 or t.get("cols") != 4:
+            raise ScenarioError("expected {rows: 4, cols: 4, data: [16 numbers]}", file=file,
+                                key="T_BS")
+        data = _numbers(t, "data", 16, file, "the 4x4 matrix row by row", "T_BS.")
+        T_BS = np.array(data).reshape(4, 4)
+        if not np.allclose(T_BS[3], [0, 0, 0, 1]):
+            raise ScenarioError(f"the last row must be [0, 0, 0, 1], got {T_BS[3].tolist()}",
+                                file=file, key="T_BS.data")
+    rate = doc.get("rate_hz")
+    rate_hz = float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) else None
+    return CameraCalibration(camera=camera, T_BS=T_BS, rate_hz=rate_hz)

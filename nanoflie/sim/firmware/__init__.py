@@ -1,0 +1,1 @@
+"""The onboard firmware the simulated vehicle runs: commander, fusion, PIDs, mixer."""

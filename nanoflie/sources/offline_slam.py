@@ -1,0 +1,148 @@
+"""``nanoflie slam DATASET_DIR [--camera CAMERA.yaml] [--out DIR]``: the VI-SLAM on a dataset.
+
+Reads a EuRoC-layout folder with :func:`nanoflie.dataset.load_euroc` (``nanoflie record``
+output or a real EuRoC sequence), runs :class:`VisualInertialSlam` on ``cam0`` and writes
+``estimate.tum``, ``ground_truth.tum`` (when the dataset has one) and ``metrics.json`` with the
+ATE after SE(3) and Sim(3) alignment (evo's ``-a`` and ``-as``).
+
+The rotation prior is the dataset's ``attitude0`` (the onboard estimate nanoflie records) or,
+for EuRoC, a Mahony filter run on ``imu0``. The scale comes from ``baro0`` (and ``baro_ref0``)
+when present, else from ``--scale``. Frames are interlaced PAL when the camera model is FOV.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+SCALES = ("auto", "baro", "fixed_baseline", "scene_depth")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", metavar="DATASET_DIR", help="EuRoC layout: DIR/mav0/...")
+    parser.add_argument("--camera", metavar="CAMERA.yaml", default=None,
+                        help="camera model (default: the dataset's cam0/sensor.yaml)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="output folder (default: runs/slam-<dataset name>)")
+    parser.add_argument("--scale", choices=SCALES, default="auto",
+                        help="map scale: auto = baro when the dataset has one, else scene_depth")
+    parser.add_argument("--seed", type=int, default=0, help="RANSAC seed")
+    parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
+
+
+def _attitudes(ds):
+    """(t (N,), q_WtoB (N, 4)) from attitude0, or a Mahony filter on imu0."""
+    import numpy as np
+
+    from nanoflie.errors import ScenarioError
+    from nanoflie.sim.firmware.mahony import MahonyFilter
+
+    if ds.attitude is not None:
+        return ds.attitude.t, ds.attitude.q_WtoB_wxyz
+    if ds.imu is None:
+        raise ScenarioError("the dataset has neither attitude0/ nor imu0/ for the rotation prior",
+                            file=str(ds.root))
+    f = MahonyFilter()
+    t = ds.imu.t
+    g = np.degrees(ds.imu.gyro_B_rad_s)
+    a = ds.imu.acc_B_m_s2
+    q = np.empty((len(t), 4))
+    for k in range(len(t)):
+        dt = t[k] - t[k - 1] if k else 0.0
+        if k == 0:  # start level with the first accelerometer reading
+            for _ in range(200):
+                f.update(0.0, 0.0, 0.0, *a[0], 0.01)
+        f.update(*g[k], *a[k], dt)
+        q[k] = f.q_wxyz
+    return t, q
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
+    from nanoflie.dataset import load_euroc
+    from nanoflie.errors import ScenarioError
+    from nanoflie.estimation.vislam.alignment import ScaleOptions
+    from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
+    from nanoflie.geometry.camera_models import FovCamera
+    from nanoflie.geometry.camera_yaml import load_camera_yaml
+    from nanoflie.messages import Attitude, Baro, CameraFrame
+    from nanoflie.metrics import ate, scale_error_pct, to_jsonable
+    from nanoflie.trajectory import Trajectory, write_tum
+
+    ds = load_euroc(args.dataset)
+    if ds.cam0 is None or len(ds.cam0) == 0:
+        raise ScenarioError("the dataset has no cam0 frames", file=str(ds.root))
+    camera = load_camera_yaml(args.camera) if args.camera else ds.camera()
+    interlaced = isinstance(camera, FovCamera)
+    method = args.scale
+    if method == "auto":
+        method = "baro" if ds.baro is not None else "scene_depth"
+    if method == "baro" and ds.baro is None:
+        raise ScenarioError("--scale baro needs baro0/ in the dataset", key="--scale")
+    base = SlamOptions()
+    changes: dict = {"scale": ScaleOptions(method=method), "use_frame_capture_time": True}
+    if ds.cam0_T_BS is not None:
+        T = np.asarray(ds.cam0_T_BS, float)
+        changes["R_CtoB"] = tuple(tuple(float(x) for x in row) for row in T[:3, :3])
+        changes["p_CinB"] = tuple(float(x) for x in T[:3, 3])
+    import dataclasses
+
+    opts = dataclasses.replace(base, **changes)
+    slam = VisualInertialSlam(camera, opts, np.random.default_rng(args.seed))
+    t_att, q_att = _attitudes(ds)
+    baro = [] if ds.baro is None else [
+        (t, Baro(t, p, c, a), False) for t, p, c, a in zip(
+            ds.baro.t, ds.baro.pressure_pa, ds.baro.temperature_c, ds.baro.asl_m, strict=True)]
+    if ds.baro_ref is not None:
+        b = ds.baro_ref
+        baro += [(t, Baro(t, p, c, a), True) for t, p, c, a in zip(
+            b.t, b.pressure_pa, b.temperature_c, b.asl_m, strict=True)]
+        baro.sort(key=lambda x: x[0])
+    frames = ds.cam0.frames
+    if args.max_frames:
+        frames = frames[: args.max_frames]
+    poses = []
+    ia = ib = 0
+    try:
+        for n, (stamp, path) in enumerate(frames):
+            t = stamp * 1e-9
+            while ia < len(t_att) and t_att[ia] <= t + 0.05:
+                slam.feed_attitude(Attitude(float(t_att[ia]), q_att[ia], 0.0, 0.0, 0.0))
+                ia += 1
+            while ib < len(baro) and baro[ib][0] <= t:
+                slam.feed_baro(baro[ib][1], reference=baro[ib][2])
+                ib += 1
+            image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if image is None:
+                raise ScenarioError("cannot read the image", file=str(path))
+            poses.extend(slam.feed_frame(CameraFrame(t, t, image, interlaced, n)))
+            if n % 100 == 0:
+                print(f"\rslam: frame {n + 1}/{len(frames)}, {len(poses)} poses, "
+                      f"{slam.state}", end="", file=sys.stderr, flush=True)
+        print(file=sys.stderr)
+    finally:
+        slam.close()
+    out = Path(args.out) if args.out else Path("runs") / f"slam-{Path(args.dataset).name}"
+    out.mkdir(parents=True, exist_ok=True)
+    metrics: dict = {"dataset": str(ds.root), "frames": len(frames), "poses": len(poses),
+                     "scale_method": method, "slam": slam.summary()}
+    if poses:
+        est = Trajectory(np.array([p.t for p in poses]), np.array([p.p_BinW for p in poses]),
+                         np.array([p.q_WtoB_wxyz for p in poses]))
+        write_tum(out / "estimate.tum", est)
+        if ds.groundtruth is not None:
+            gt = ds.groundtruth.traj
+            write_tum(out / "ground_truth.tum", gt)
+            for align in ("se3", "sim3"):
+                metrics[f"ate_{align}"] = ate(gt, est, align=align, max_dt=0.01)
+            metrics["scale_error_pct"] = scale_error_pct(metrics["ate_sim3"]["scale"])
+    (out / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2) + "\n")
+    se3 = metrics.get("ate_se3", {}).get("rmse_cm")
+    sim3 = metrics.get("ate_sim3", {}).get("rmse_cm")
+    print(f"{len(poses)} poses from {len(frames)} frames; ATE SE(3) {se3} cm, Sim(3) {sim3} cm; "
+          f"wrote {out}")
+    return 0
