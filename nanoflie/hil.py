@@ -1,19 +1,19 @@
-"""Hardware in the loop: the flight loop of :mod:`nanoflie.flight` on the wall clock.
+"""Hardware in the loop: the one flight loop (:mod:`nanoflie.loop`) on the wall clock.
 
 :func:`fly_vehicle` flies a scenario's mission on a Crazyflie reached through cflib
-(:class:`~nanoflie.hardware.crazyflie.CflibVehicle`, ``radio://`` or ``udp://``), with the
-same position controller (:func:`nanoflie.flight.make_controller`) fed by motion capture
-(:class:`~nanoflie.hardware.mocap.UdpMocapSource`). Against ``nanoflie serve`` the mocap stream
-(port + 100) carries the scenario's rate, lag and noise, and the ground-truth stream
-(port + 101, exact pose at 100 Hz) gives the log that the metrics score. Without a truth stream
-(``HilOptions.truth_port = -1``, as with a real Crazyflie) the mocap poses are logged as the
-ground truth instead.
+(:class:`~nanoflie.hardware.crazyflie.CflibVehicle`, ``radio://`` or ``udp://``) with the same
+loop, controller, pose-loss failsafe, stability check and log as a simulated flight; only the
+clock (:class:`~nanoflie.loop.WallClock`), the vehicle link (:class:`CflibLink`) and the
+ground-truth feed differ. Poses come from the scenario's pose source built on hardware
+streams: against ``nanoflie serve`` the mocap stream (port + 100) carries the scenario's
+rate, lag and noise, and the ground-truth stream (port + 101, the exact pose at 100 Hz) gives
+the rows the metrics score. Without a truth stream (``HilOptions.truth_port = -1``, as with a
+real Crazyflie) the mocap poses are logged as the ground truth instead.
 
 Time: flight time 0 is the moment the first pose arrived; every logged time stamp (poses,
-telemetry, truth) is host monotonic time minus that origin. Setpoints go out at the
-scenario's ``controller.setpoint_hz``; the controller steps on each arriving pose, as in the
-simulated loop. After the mission the goal descends at ``land_speed_m_s`` to the start height
-(not scored), then thrust 0 is sent and the link closed.
+telemetry, truth) is host monotonic time minus that origin. After the mission the goal
+descends at ``land_speed_m_s`` to the start height (not scored), then thrust 0 is sent and
+the link closed.
 
 Latency (``result.source_diagnostics["latency"]``): the clock-sync estimate of the link
 (offset, round trip, one-way delay), the age of each pose when the controller used it
@@ -23,8 +23,10 @@ Observers see ``ctx.world = None`` (nothing to render) and ``ctx.vehicle`` the
 :class:`CflibVehicle`; ``on_tick`` gets one call per ground-truth sample, with ``thrust_frac``
 the commanded thrust over 65535 and ``pwm`` None.
 
-Faults: a lost link (cflib, the adapter's watchdog) or a stalled mocap stream raises
-:class:`~nanoflie.errors.LinkError`, after thrust 0 is sent when the link still allows it.
+Faults: poses that stop for ``controller.pose_timeout_s`` in flight get the failsafe of a
+simulated flight (level, hold the mean thrust, land blind); a lost link (cflib, the adapter's
+watchdog) raises :class:`~nanoflie.errors.LinkError`, after thrust 0 is sent when the link
+still allows it.
 """
 
 from __future__ import annotations
@@ -40,8 +42,11 @@ import numpy as np
 
 from nanoflie.config import bounded
 from nanoflie.errors import LinkError, ScenarioError
-from nanoflie.flight import FlightLog, FlightResult, Timeline, _check, make_controller, spawn_rngs
-from nanoflie.messages import Battery, PoseEstimate, Setpoint
+from nanoflie.flight import make_controller
+from nanoflie.loop import ZERO, FlightLoop, FlightResult, LoopOptions, TruthRow, WallClock
+from nanoflie.messages import PoseEstimate, Setpoint
+from nanoflie.mission import Timeline
+from nanoflie.rng import RandomStreams
 from nanoflie.scenario import Scenario
 from nanoflie.sources import FlightContext, FlightObserver
 
@@ -60,7 +65,6 @@ class HilOptions:
     truth_port: int = bounded(0, -1, 65535, "0: URI port + 101 for udp://; -1: no truth stream")
     poll_s: float = bounded(0.001, 0.0002, 0.05, "loop sleep while waiting for poses")
     first_pose_timeout_s: float = bounded(5.0, 0.1, 120.0, "wait for the streams to start")
-    pose_timeout_s: float = bounded(0.5, 0.02, 10.0, "no pose this long in flight: abort")
     land_speed_m_s: float = bounded(0.5, 0.0, 5.0, "descend after the mission; 0: cut at once")
     cflib: Any = None  # a CflibOptions; None: its defaults plus the barometer at 10 Hz
 
@@ -115,30 +119,205 @@ def _percentiles_ms(values: list[float]) -> dict[str, float | None]:
     }
 
 
-class _Streams:
-    """The mocap and truth receivers, with times shifted to the flight clock."""
+class PoseStream:
+    """A UDP pose stream (mocap or truth) as a polled sensor stream, in flight time."""
 
-    def __init__(self, mocap_addr, truth_addr, clock: Callable[[], float]):
+    def __init__(self, name: str, address: Address, clock: Callable[[], float]):
         from nanoflie.hardware.mocap import UdpMocapSource
 
-        self.mocap = UdpMocapSource(*mocap_addr, clock=clock)
-        self.truth = None if truth_addr is None else UdpMocapSource(*truth_addr, clock=clock)
-        self.mocap_addr, self.truth_addr = mocap_addr, truth_addr
+        self.name, self.address = name, address
+        self.receiver = UdpMocapSource(*address, clock=clock)
+        self.t0 = 0.0
 
     def start(self) -> None:
-        self.mocap.start()
-        if self.truth is not None:
-            self.truth.start()
+        self.receiver.start()
+
+    def next_event_t(self) -> float:
+        return float("inf")
+
+    def poll(self, t: float) -> list[PoseEstimate]:
+        return [_shift(p, self.t0, None) for p in self.receiver.poses()]
+
+    def counts(self) -> dict[str, int]:
+        r = self.receiver
+        return {"received": r.received, "lost": r.lost, "malformed": r.malformed}
 
     def close(self) -> None:
-        self.mocap.close()
-        if self.truth is not None:
-            self.truth.close()
+        self.receiver.close()
 
 
-def _shift(pose: PoseEstimate, t0: float, source: str | None = None) -> PoseEstimate:
+def _shift(pose: PoseEstimate, t0: float, source: str | None) -> PoseEstimate:
     t_rx = None if pose.t_receive is None else pose.t_receive - t0
     return replace(pose, t=pose.t - t0, t_receive=t_rx, source=source or pose.source)
+
+
+class StreamPoseSource:
+    """Poses straight from a hardware pose stream (motion capture) as the loop's pose source."""
+
+    def __init__(self, stream: PoseStream, name: str = "mocap"):
+        self.stream, self.name = stream, name
+
+    def next_event_t(self) -> float:
+        return float("inf")
+
+    def advance(self, t: float) -> list[PoseEstimate]:
+        return self.stream.poll(t)
+
+    def feed_telemetry(self, messages: list[object]) -> None:
+        pass
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {}
+
+    def close(self) -> None:
+        pass
+
+
+class StreamTruth:
+    """Ground-truth rows from a truth stream, at the samples' own times."""
+
+    def __init__(self, stream: PoseStream):
+        self.stream = stream
+        self.latest: TruthRow | None = None
+
+    def next_event_t(self) -> float:
+        return float("inf")
+
+    def rows(self, t: float) -> list[TruthRow]:
+        rows = [_row(p) for p in self.stream.poll(t)]
+        if rows:
+            self.latest = rows[-1]
+        return rows
+
+
+class PoseTruth(FlightObserver):
+    """Without a truth stream: the pose source's own poses are the ground-truth rows."""
+
+    def __init__(self):
+        self.pending: list[TruthRow] = []
+        self.latest: TruthRow | None = None
+
+    def on_pose(self, pose: PoseEstimate) -> None:
+        self.pending.append(_row(pose))
+
+    def next_event_t(self) -> float:
+        return float("inf")
+
+    def rows(self, t: float) -> list[TruthRow]:
+        rows, self.pending = self.pending, []
+        if rows:
+            self.latest = rows[-1]
+        return rows
+
+
+def _row(pose: PoseEstimate) -> TruthRow:
+    return pose.t, np.asarray(pose.p_BinW, float), np.asarray(pose.q_WtoB_wxyz, float)
+
+
+class CflibLink:
+    """The cflib vehicle as the loop's link: flight-time telemetry, counted setpoints."""
+
+    telemetry_period_s = 0.0  # drain on every pass
+
+    def __init__(self, vehicle, name: str, clock: Callable[[], float]):
+        self.vehicle, self.name, self.clock = vehicle, name, clock
+        self.t0 = 0.0
+        self.setpoints_sent = 0
+        self.last_thrust = 0
+        self.sp_intervals: list[float] = []
+        self._last_sp_wall: float | None = None
+
+    def send(self, setpoint: Setpoint, t: float) -> None:
+        try:
+            self.vehicle.send_setpoint(setpoint)
+        except LinkError as exc:
+            raise LinkError(f"HIL flight of {self.name} stopped at {t:.2f} s: {exc}") from exc
+        now = self.clock()
+        if self._last_sp_wall is not None:
+            self.sp_intervals.append(now - self._last_sp_wall)
+        self._last_sp_wall = now
+        self.setpoints_sent += 1
+        self.last_thrust = setpoint.thrust
+
+    def telemetry(self, t: float) -> list[object]:
+        try:
+            msgs = self.vehicle.telemetry()
+        except LinkError as exc:
+            raise LinkError(f"HIL flight of {self.name} stopped at {t:.2f} s: {exc}") from exc
+        return [replace(m, t=m.t - self.t0) if hasattr(m, "t") else m for m in msgs]
+
+    def status(self) -> tuple[float, float | None, Any]:
+        return self.last_thrust / 65535.0, None, None
+
+    def cut(self) -> None:
+        try:
+            self.vehicle.send_setpoint(ZERO)
+        except LinkError:
+            pass
+
+
+@dataclass
+class _Latency:
+    """Pose age and loop delay at each controller step, for the diagnostics."""
+
+    now: Callable[[], float]
+    pose_age: list[float] = field(default_factory=list)
+    loop_delay: list[float] = field(default_factory=list)
+
+    def __call__(self, pose: PoseEstimate, t: float) -> None:
+        self.pose_age.append(self.now() - pose.t)
+        if pose.t_receive is not None:
+            self.loop_delay.append(t - pose.t_receive)
+
+
+class _Streams:
+    """The hardware streams of one flight, with their common flight-time origin."""
+
+    def __init__(self, mocap_addr: Address, truth_addr: Address | None, clock):
+        self.mocap = PoseStream("mocap", mocap_addr, clock)
+        self.truth = None if truth_addr is None else PoseStream("truth", truth_addr, clock)
+
+    def all(self) -> list[PoseStream]:
+        return [s for s in (self.mocap, self.truth) if s is not None]
+
+    def start(self) -> None:
+        for s in self.all():
+            s.start()
+
+    def set_origin(self, t0: float) -> None:
+        for s in self.all():
+            s.t0 = t0
+
+    def close(self) -> None:
+        for s in self.all():
+            s.close()
+
+
+def wait_for_streams(streams: _Streams, link: CflibLink, timeout_s: float, clock) -> PoseEstimate:
+    """Block until the pose (and truth) streams deliver; returns the first truth-like pose.
+
+    Zero setpoints go out meanwhile (they keep the commander's thrust lock released) and the
+    telemetry is drained, so nothing stale reaches the flight.
+    """
+    t_wait = clock()
+    first: dict[str, PoseEstimate] = {}
+    while clock() - t_wait < timeout_s:
+        link.vehicle.send_setpoint(ZERO)
+        link.vehicle.telemetry()
+        for s in streams.all():
+            poses = s.receiver.poses()
+            if poses and s.name not in first:
+                first[s.name] = poses[-1]
+        if len(first) == len(streams.all()):
+            return first.get("truth", first["mocap"])
+        time.sleep(0.01)
+    missing = streams.mocap if "mocap" not in first else streams.truth
+    host, port = missing.address
+    raise LinkError(
+        f"no pose stream at udp {host}:{port} within {timeout_s} s; is `nanoflie serve` "
+        "running (it streams mocap on port + 100 and the ground truth on port + 101), or set "
+        "HilOptions.mocap_port / truth_port"
+    )
 
 
 def fly_vehicle(
@@ -153,8 +332,8 @@ def fly_vehicle(
 ) -> FlightResult:
     """Fly ``sc``'s mission on the Crazyflie at ``uri`` in real time; returns the log.
 
-    Raises LinkError when the link or the mocap stream is lost (thrust 0 is sent first when the
-    link still works) and ScenarioError for a mission the wall-clock loop cannot fly.
+    Raises LinkError when the link is lost or a stream never starts (thrust 0 is sent first
+    when the link still works) and ScenarioError for a mission the wall-clock loop cannot fly.
     """
     from nanoflie.hardware.crazyflie import CflibOptions, CflibVehicle
 
@@ -168,294 +347,106 @@ def fly_vehicle(
     mocap_addr, truth_addr = stream_addresses(uri, o)
     streams = _Streams(mocap_addr, truth_addr, clock)
     vehicle = CflibVehicle(uri, o.cflib or CflibOptions(baro_period_ms=100), clock=clock)
+    link = CflibLink(vehicle, sc.name, clock)
     observers = list(observers)
     result: FlightResult | None = None
-    loop = None
+    started = False
     try:
         streams.start()
         vehicle.connect()
-        loop = _Loop(sc, seed, vehicle, streams, o, observers, clock)
-        result = loop.run(duration_s, progress)
+        started = True
+        result = _fly(sc, seed, duration_s, progress, observers, o, clock, streams, link)
     finally:
         try:
-            if loop is not None and vehicle.link_error is None:
-                loop.cut()
+            if started and vehicle.link_error is None:
+                link.cut()
         finally:
             vehicle.close()
             streams.close()
-            for obs in observers if loop is not None and loop.started else ():
+            for obs in observers if started else ():
                 obs.finish(result)
     return result
 
 
-class _Loop:
-    """One wall-clock flight: pose -> controller -> setpoints, truth -> log."""
+def _fly(sc, seed, duration_s, progress, observers, o: HilOptions, clock, streams, link):
+    wall = WallClock(clock, o.poll_s)
+    truth = StreamTruth(streams.truth) if streams.truth is not None else PoseTruth()
 
-    def __init__(self, sc, seed, vehicle, streams: _Streams, o: HilOptions, observers, clock):
-        self.sc, self.seed, self.vehicle, self.streams, self.o = sc, seed, vehicle, streams, o
-        self.observers, self.clock = observers, clock
-        self.controller = make_controller(sc)
-        self.log = FlightLog()
-        self.pose_age: list[float] = []
-        self.loop_delay: list[float] = []
-        self.sp_intervals: list[float] = []
-        self.setpoints_sent = 0
-        self.overruns = 0
-        self.vbat = float("nan")
-        self.last_thrust = 0
-        self._latest_truth: tuple[float, np.ndarray, np.ndarray] | None = None
-        self.started = False
-
-    # -- the pieces ------------------------------------------------------------------------
-    def _wait_first(self) -> PoseEstimate:
-        s, o = self.streams, self.o
-        t_wait = self.clock()
-        first_truth = None
-        first_pose = None
-        while self.clock() - t_wait < o.first_pose_timeout_s:
-            self.vehicle.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))  # keep the lock released
-            self.vehicle.telemetry()
-            poses = s.mocap.poses()
-            if poses and first_pose is None:
-                first_pose = poses[-1]
-            if s.truth is not None:
-                tp = s.truth.poses()
-                if tp and first_truth is None:
-                    first_truth = tp[-1]
-            if first_pose is not None and (s.truth is None or first_truth is not None):
-                return first_truth or first_pose
-            time.sleep(0.01)
-        missing = s.mocap_addr if first_pose is None else s.truth_addr
-        raise LinkError(
-            f"no pose stream at udp {missing[0]}:{missing[1]} within {o.first_pose_timeout_s} s; "
-            "is `nanoflie serve` running (it streams mocap on port + 100 and the ground truth on "
-            "port + 101), or set HilOptions.mocap_port / truth_port"
-        )
-
-    def cut(self) -> None:
-        try:
-            self.vehicle.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
-        except LinkError:
-            pass
-
-    def run(self, duration_s, progress) -> FlightResult:
-        sc, o, log, v = self.sc, self.o, self.log, self.vehicle
-        ctx = FlightContext(sc, None, v, spawn_rngs(self.seed), self._truth_now, self.observers)
-        self.started = True
-        for obs in self.observers:
-            obs.start(ctx)  # before the clock starts: a recorder may take seconds to open
-        first = self._wait_first()  # drains the streams up to now
-        t0 = self.clock()
-        start_p = np.asarray(first.p_BinW, dtype=float)
-        timeline = Timeline.from_scenario(sc, start_p)
-        t_end = timeline.t_end if duration_s is None else min(duration_s, timeline.t_end)
-        land_z = float(start_p[2])
-        t_land = 0.0
-        if o.land_speed_m_s > 0.0:
-            z_end = float(timeline.goal(t_end).p_BinW[2])
-            t_land = max(0.0, z_end - land_z) / o.land_speed_m_s
-        lo, hi = _room_bounds(sc)
-        stab = sc.stability
-        lag_s = sc.pose_source.mocap.lag_s
-        period = 1.0 / sc.controller.setpoint_hz
-        next_sp = 0.0
-        last_sp_wall = None
-        setpoint = Setpoint(0.0, 0.0, 0.0, 0.0, 0)
-        last_pose_t = 0.0
-        failure = None
-        next_progress = 0.0
-        truth_src = self.streams.truth
-        n_checked = 0  # log rows already checked for stability
-        t = 0.0
-        while True:
-            now = self.clock()
-            t = now - t0
-            if t >= t_end + t_land:
-                break
-            landing = t >= t_end
-            for obs in self.observers:
-                if t >= obs.next_event_t() - 1e-9:
-                    obs.advance(t)
-            for raw in self.streams.mocap.poses():
-                pose = _shift(raw, t0)
-                last_pose_t = t
-                log.estimates.append(pose)
-                for obs in self.observers:
-                    obs.on_pose(pose)
-                if truth_src is None:
-                    self._record(pose, timeline, landing)
-                if t >= timeline.t_active and pose.valid and np.all(np.isfinite(pose.p_BinW)):
-                    goal = timeline.goal(pose.t_receive if pose.t_receive is not None else t)
-                    if landing:
-                        goal = _landing_goal(goal, t - t_end, o.land_speed_m_s, land_z)
-                    self.pose_age.append(self.clock() - raw.t)
-                    self.loop_delay.append(now - raw.t_receive)
-                    setpoint = self.controller.update(pose, goal)
-                    self._terms()
-            if t > timeline.t_active and t - last_pose_t > o.pose_timeout_s:
-                a = self.streams.mocap_addr
-                raise LinkError(
-                    f"mocap stream from udp {a[0]}:{a[1]} stalled: no pose for "
-                    f"{t - last_pose_t:.2f} s at flight time {t:.2f} s; motors cut"
-                )
-            for msg in self._telemetry(v, t0, t):
-                if isinstance(msg, Battery):
-                    self.vbat = msg.vbat_v
-                for obs in self.observers:
-                    obs.on_telemetry(msg)
-            if t >= next_sp - 1e-9:
-                next_sp += period
-                if next_sp < t:  # the loop fell behind: resynchronise, do not burst
-                    self.overruns += 1
-                    next_sp = t + period
-                sp = setpoint if t >= timeline.t_active else Setpoint(t, 0.0, 0.0, 0.0, 0)
-                sp = Setpoint(t, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust)
-                self._send(sp, t)
-                if last_sp_wall is not None:
-                    self.sp_intervals.append(now - last_sp_wall)
-                last_sp_wall = now
-                for obs in self.observers:
-                    obs.on_setpoint(sp)
-            if truth_src is not None:
-                for raw in truth_src.poses():
-                    self._record(_shift(raw, t0, "truth"), timeline, landing)
-            if len(log.t) > n_checked and t > timeline.t_active + 0.5 and not landing:
-                n_checked = len(log.t)
-                g = timeline.goal(log.t[-1])
-                failure = _check(
-                    log.p_gt[-1],
-                    log.q_gt[-1],
-                    g,
-                    timeline.previous_goal(log.t[-1]),
-                    lo,
-                    hi,
-                    stab,
-                    log.t[-1] > timeline.t_ramp_end,
-                )
-                if failure:
-                    logger.error("HIL flight of %s: %s; cutting the motors", sc.name, failure)
-                    break
-            if progress is not None and t >= next_progress:
-                progress(min(t, t_end), t_end)
-                next_progress = t + 1.0
-            wake = min(next_sp, t + o.poll_s)
-            delay = wake - (self.clock() - t0)
-            if delay > 0.0:
-                time.sleep(delay)
-        if progress is not None:
-            progress(min(t, t_end), t_end)
-        self.cut()
-        est = v.clock_estimate()
-        diagnostics = {
-            "uri": v.uri,
-            "latency": {
-                "clock_offset_s": est.offset_s,
-                "link_rtt_ms": None if est.rtt_s is None else est.rtt_s * 1000.0,
-                "link_one_way_ms": None if est.one_way_s is None else est.one_way_s * 1000.0,
-                "pings": est.pings,
-                "scenario_mocap_lag_ms": lag_s * 1000.0,
-                "pose_age_ms": _percentiles_ms(self.pose_age),
-                "extra_pose_age_ms": _percentiles_ms([a - lag_s for a in self.pose_age]),
-                "loop_delay_ms": _percentiles_ms(self.loop_delay),
-                "setpoint_interval_ms": _percentiles_ms(self.sp_intervals),
-            },
-            "setpoints_sent": self.setpoints_sent,
-            "telemetry": dict(v.counts),
-            "loop_overruns": self.overruns,
-            "mocap": _stream_counts(self.streams.mocap),
-            "truth": None if truth_src is None else _stream_counts(truth_src),
-            "ground_truth": "served truth stream" if truth_src is not None else "mocap poses",
-        }
-        info = HilVehicleInfo(v.uri, float(v.downlink_B_s), v.connect_time_s, dict(v.counts))
-        return FlightResult(
-            scenario=sc,
-            seed=self.seed,
-            log=log,
-            timeline=timeline,
-            stable=failure is None,
-            failure=failure,
-            duration_s=min(t, t_end),
-            wall_s=min(t, t_end),
-            flight_time_s=None,
-            estimator_name="mocap",
-            vehicle=info,  # type: ignore[arg-type]
-            source_diagnostics=diagnostics,
-        )
-
-    def _telemetry(self, v, t0: float, t: float) -> list[object]:
-        try:
-            msgs = v.telemetry()
-        except LinkError as exc:
-            raise LinkError(f"HIL flight of {self.sc.name} stopped at {t:.2f} s: {exc}") from exc
-        return [replace(m, t=m.t - t0) if hasattr(m, "t") else m for m in msgs]
-
-    def _send(self, sp: Setpoint, t: float) -> None:
-        try:
-            self.vehicle.send_setpoint(sp)
-        except LinkError as exc:
-            raise LinkError(f"HIL flight of {self.sc.name} stopped at {t:.2f} s: {exc}") from exc
-        self.setpoints_sent += 1
-        self.last_thrust = sp.thrust
-
-    def _terms(self) -> None:
-        terms = getattr(self.controller, "terms", None)
-        if terms is None:
-            return
-        log = self.log
-        log.terms_t.append(terms.t)
-        for kind in ("p", "i", "d"):
-            for axis, value in getattr(terms, kind).items():
-                log.terms.setdefault(axis, {}).setdefault(kind, []).append(value)
-        for obs in self.observers:
-            obs.on_terms(terms)
-
-    def _record(self, pose: PoseEstimate, timeline: Timeline, landing: bool) -> None:
-        """One ground-truth log row at the pose's own measurement time."""
-        log = self.log
-        t = pose.t
-        if log.t and t <= log.t[-1]:
-            return  # out of order or repeated
-        p, q = np.asarray(pose.p_BinW, float), np.asarray(pose.q_WtoB_wxyz, float)
-        self._latest_truth = (t, p, q)
-        g = timeline.goal(t)
-        thrust_frac = self.last_thrust / 65535.0
-        log.t.append(t)
-        log.p_gt.append(p)
-        log.q_gt.append(q)
-        log.p_ref.append(g.p_BinW)
-        log.record.append("none" if landing else timeline.record_kind(t))
-        log.thrust_frac.append(thrust_frac)
-        log.vbat.append(self.vbat)
-        if self.observers:
-            sample = {
-                "p_gt": p,
-                "q_gt": q,
-                "p_ref": g.p_BinW,
-                "thrust_frac": thrust_frac,
-                "vbat": self.vbat,
-                "pwm": None,
-            }
-            for obs in self.observers:
-                obs.on_tick(t, sample)
-
-    def _truth_now(self):
-        if self._latest_truth is None:
+    def truth_now():
+        if truth.latest is None:
             return 0.0, np.full(3, np.nan), np.array([1.0, 0.0, 0.0, 0.0])
-        return self._latest_truth
+        return truth.latest
+
+    ctx = FlightContext(sc, None, link.vehicle, RandomStreams.spawn(seed), truth_now, observers)
+    for obs in observers:
+        obs.start(ctx)  # before the clock starts: a recorder may take seconds to open
+    first = wait_for_streams(streams, link, o.first_pose_timeout_s, clock)
+    t0 = wall.start()
+    streams.set_origin(t0)
+    link.t0 = t0
+    start_p = np.asarray(first.p_BinW, dtype=float)
+    timeline = Timeline.from_scenario(sc, start_p)
+    t_end = timeline.t_end if duration_s is None else min(duration_s, timeline.t_end)
+    latency = _Latency(wall.now)
+    loop_options = LoopOptions(
+        t_end=t_end,
+        land_speed_m_s=o.land_speed_m_s,
+        land_z=float(start_p[2]),
+        on_pose=latency,
+        on_failure=lambda why: logger.error(
+            "HIL flight of %s: %s; cutting the motors", sc.name, why
+        ),
+    )
+    source = StreamPoseSource(streams.mocap)
+    loop_observers = observers + ([truth] if isinstance(truth, PoseTruth) else [])
+    loop = FlightLoop(
+        sc, timeline, wall, link, truth, source, make_controller(sc), loop_observers, loop_options
+    )
+    t = loop.run(progress)
+    link.cut()
+    duration = min(t, t_end)
+    return FlightResult(
+        scenario=sc,
+        seed=seed,
+        log=loop.log,
+        timeline=timeline,
+        stable=loop.failure is None,
+        failure=loop.failure,
+        duration_s=duration,
+        wall_s=duration,
+        flight_time_s=None,
+        estimator_name=source.name,
+        vehicle=HilVehicleInfo(
+            link.vehicle.uri,
+            float(link.vehicle.downlink_B_s),
+            link.vehicle.connect_time_s,
+            dict(link.vehicle.counts),
+        ),
+        source_diagnostics=_diagnostics(sc, link, streams, loop, latency),
+        pose_loss=loop.failsafe.events,
+    )
 
 
-def _landing_goal(goal, dt: float, speed: float, z_floor: float):
-    from nanoflie.messages import Goal
-
-    z = max(z_floor, float(goal.p_BinW[2]) - speed * dt)
-    return Goal(np.array([goal.p_BinW[0], goal.p_BinW[1], z]), goal.yaw_rad)
-
-
-def _room_bounds(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    from nanoflie.models import room_bounds
-
-    return room_bounds(sc.world.room)
-
-
-def _stream_counts(src) -> dict[str, int]:
-    return {"received": src.received, "lost": src.lost, "malformed": src.malformed}
+def _diagnostics(sc, link: CflibLink, streams: _Streams, loop, latency: _Latency) -> dict:
+    est = link.vehicle.clock_estimate()
+    lag_s = sc.pose_source.mocap.lag_s
+    return {
+        "uri": link.vehicle.uri,
+        "latency": {
+            "clock_offset_s": est.offset_s,
+            "link_rtt_ms": None if est.rtt_s is None else est.rtt_s * 1000.0,
+            "link_one_way_ms": None if est.one_way_s is None else est.one_way_s * 1000.0,
+            "pings": est.pings,
+            "scenario_mocap_lag_ms": lag_s * 1000.0,
+            "pose_age_ms": _percentiles_ms(latency.pose_age),
+            "extra_pose_age_ms": _percentiles_ms([a - lag_s for a in latency.pose_age]),
+            "loop_delay_ms": _percentiles_ms(latency.loop_delay),
+            "setpoint_interval_ms": _percentiles_ms(link.sp_intervals),
+        },
+        "setpoints_sent": link.setpoints_sent,
+        "telemetry": dict(link.vehicle.counts),
+        "loop_overruns": loop.overruns,
+        "mocap": streams.mocap.counts(),
+        "truth": None if streams.truth is None else streams.truth.counts(),
+        "ground_truth": "served truth stream" if streams.truth is not None else "mocap poses",
+    }
