@@ -59,21 +59,19 @@ def snapshot(sc, out: Path, *, seed: int, kinect_mount: str = "table",
     import cv2
     import mujoco
 
-    from nanoflie import models
+    from nanoflie.assemble import build_world
+    from nanoflie.rng import RandomStreams
     from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions, add_kinect
     from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions, clean_options
     from nanoflie.sim.sensors.pal_corruption import KINDS, CorruptionOptions
-    from nanoflie.sim.world import World
 
     w = sc.world
-    start = (w.start_p[0], w.start_p[1], sc.mission.takeoff.height_m)
-    root = models.build_world(sc.vehicle.model, w.room, start_pos=start,
-                              start_yaw_rad=math.radians(w.start_yaw_deg), timestep=w.physics_dt)
-    add_kinect(root, kinect_mount)
-    world = World(sc.vehicle.model, w, mjcf_root=root)
+    start = (w.start_p[0], w.start_p[1], sc.mission.takeoff.height_m)  # hovering, not on the floor
+    hover = dataclasses.replace(w, start_p=start)
+    world = build_world(sc.vehicle, hover, lambda root: add_kinect(root, kinect_mount))
     model, data = world.model, world.data
     mujoco.mj_forward(model, data)
-    seqs = np.random.SeedSequence(seed).spawn(4)
+    streams = RandomStreams.spawn(seed)  # the camera and Kinect streams of a flight
     base = PalCameraOptions()
     opts = dataclasses.replace(
         base,
@@ -99,7 +97,7 @@ def snapshot(sc, out: Path, *, seed: int, kinect_mount: str = "table",
         data.qpos[qa : qa + 4] = _yawed(q0, angle_rad)
         mujoco.mj_forward(model, data)
 
-    with PalCamera(model, "cf/pal", opts, np.random.default_rng(seqs[0])) as cam:
+    with PalCamera(model, "cf/pal", opts, streams.camera) as cam:
         older_p, newer_p = opts.older_parity, 1 - opts.older_parity
         at_yaw(0.0)
         older = cam.render_field(data, older_p)
@@ -118,13 +116,13 @@ def snapshot(sc, out: Path, *, seed: int, kinect_mount: str = "table",
         weights = {f"weight_{kind}": float(kind == corruption_kind) for kind in KINDS}
     forced = dataclasses.replace(
         opts, corruption=CorruptionOptions(rate=1.0, rate_max=1.0, **weights))
-    with PalCamera(model, "cf/pal", forced, np.random.default_rng(seqs[1])) as cam:
+    with PalCamera(model, "cf/pal", forced, streams.camera) as cam:
         bad = cam.compose(older.copy(), newer.copy(), t_capture=opts.field_dt,
                           thrust_frac=thrust, vbat_v=vbat, seq=0)
         assert bad is not None and bad.corrupt
         save("pal_corrupted.png", _bgr(bad.image))
     clean = clean_options(opts)
-    with PalCamera(model, "cf/pal", clean, np.random.default_rng(seqs[2])) as cam:
+    with PalCamera(model, "cf/pal", clean, streams.camera) as cam:
         f0 = cam.render_field(data, 0)
         f1 = cam.render_field(data, 1)
         fish = cam.compose(f0, f1, t_capture=0.0, thrust_frac=0.0, vbat_v=vbat, seq=0)
@@ -136,7 +134,7 @@ def snapshot(sc, out: Path, *, seed: int, kinect_mount: str = "table",
                       interpolation=cv2.INTER_AREA)
     side = np.hstack([wide, np.full((h, 8, 3), 255, np.uint8), _bgr(fish.image, colour=True)])
     save("pinhole_vs_fisheye.png", side)
-    rig = KinectRig(model, "kinect", KinectRigOptions(), np.random.default_rng(seqs[3]))
+    rig = KinectRig(model, "kinect", KinectRigOptions(), streams.kinect)
     try:
         depth = rig.render(data).depth_m
         k = rig.intrinsics

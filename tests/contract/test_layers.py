@@ -35,7 +35,13 @@ BASE = (
     "nanoflie.geometry",
     "nanoflie.trajectory",
 )
-WIRING = ("nanoflie.scenario", "nanoflie.sources", "nanoflie.metrics", "nanoflie.dataset")
+WIRING = (
+    "nanoflie.scenario",
+    "nanoflie.sources",
+    "nanoflie.metrics",
+    "nanoflie.dataset",
+    "nanoflie.assemble",
+)
 
 # (rank, name): a module may import modules of a lower rank, and of its own layer only.
 LAYERS: list[tuple[int, str, tuple[str, ...]]] = [

@@ -1,0 +1,77 @@
+"""The one place that turns options into a compiled world and a simulated vehicle.
+
+The flight loop, the gymnasium envs, ``nanoflie serve`` and ``nanoflie snapshot`` all build
+their world here, so that ``vehicle.payload: false`` (the bare Crazyflie), the motor lag and the
+pose source's additions to the MJCF mean the same thing everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import partial
+from typing import TYPE_CHECKING, Any
+
+from nanoflie.errors import ScenarioError
+from nanoflie.rng import RandomStreams
+from nanoflie.sim.crazyflie import SimCrazyflie, VehicleOptions
+from nanoflie.sim.world import World, WorldOptions
+
+if TYPE_CHECKING:
+    from nanoflie.scenario import Scenario
+
+BARE_CF1_MASS_KG = 0.01846  # thesis Table 7.1: the Crazyflie without the camera payload
+PAYLOAD_MODELS = ("crazyflie1_camera",)  # the models whose camera payload can come off
+
+
+def build_world(
+    vehicle: VehicleOptions,
+    world: WorldOptions,
+    prepare: Callable[[Any], None] | None = None,
+) -> World:
+    """Compile ``world`` with ``vehicle`` standing at ``world.start_p``.
+
+    ``prepare(mjcf_root)`` runs before the compile (a pose source adding its Kinect, marker or
+    clutter). The motors get their first-order lag when ``vehicle.motors.lag`` is on, and
+    ``vehicle.payload: false`` takes the camera payload's mass off.
+    """
+    from nanoflie import models  # dm_control's mjcf: imported when a world is built
+
+    root = models.build_world(
+        vehicle.model,
+        world.room,
+        start_pos=world.start_p,
+        start_yaw_rad=math.radians(world.start_yaw_deg),
+        timestep=world.physics_dt,
+    )
+    if prepare is not None:
+        prepare(root)
+    mo = vehicle.motors
+    compiled = World(
+        vehicle.model,
+        world,
+        mjcf_root=root,
+        motor_time_constant_s=mo.time_constant_s if mo.lag else None,
+    )
+    if not vehicle.payload:
+        if vehicle.model not in PAYLOAD_MODELS:
+            raise ScenarioError(
+                f"payload: false applies to {', '.join(PAYLOAD_MODELS)} only, not {vehicle.model}",
+                key="vehicle.payload",
+            )
+        compiled.set_vehicle_mass(BARE_CF1_MASS_KG)
+    return compiled
+
+
+def scenario_world(sc: Scenario, factory: Any = None) -> World:
+    """The scenario's world, with ``factory.prepare_mjcf(sc, root)`` run first if it has one."""
+    prepare = getattr(factory, "prepare_mjcf", None)
+    return build_world(sc.vehicle, sc.world, partial(prepare, sc) if prepare else None)
+
+
+def build_vehicle(
+    sc_or_vehicle: Scenario | VehicleOptions, world: World, streams: RandomStreams
+) -> SimCrazyflie:
+    """The simulated Crazyflie of a scenario (or of its vehicle options) in ``world``."""
+    vehicle = sc_or_vehicle if isinstance(sc_or_vehicle, VehicleOptions) else sc_or_vehicle.vehicle
+    return SimCrazyflie(world, vehicle, streams)
