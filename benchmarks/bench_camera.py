@@ -93,6 +93,44 @@ def _frames(cam: PalCamera, model: mujoco.MjModel, data: mujoco.MjData,
     return total, cpu, chain
 
 
+def _field_stages(cam: PalCamera, data: mujoco.MjData, n: int) -> dict[str, list[float]]:
+    """Render, grey and remap ms per field: the two fields of ``n`` frames after 3 warm-ups,
+    stage by stage (not part of ``frame_ms``)."""
+    stages: dict[str, list[float]] = {"render": [], "grey": [], "remap": []}
+
+    def field(parity: int, record: bool) -> np.ndarray:
+        t0 = time.perf_counter()
+        raw = cam._render_raw(data)
+        t1 = time.perf_counter()
+        if not cam.options.colour:
+            raw = cv2.cvtColor(raw, cv2.COLOR_RGB2GRAY)
+        t2 = time.perf_counter()
+        out = cam.remap.remap_field(raw, parity, bottom_up=True)
+        t3 = time.perf_counter()
+        if record:
+            stages["render"].append((t1 - t0) * 1e3)
+            stages["grey"].append((t2 - t1) * 1e3)
+            stages["remap"].append((t3 - t2) * 1e3)
+        return out
+
+    for i in range(n + 3):
+        field(cam.options.older_parity, i >= 3)
+        field(1 - cam.options.older_parity, i >= 3)
+    return stages
+
+
+def _variants(model: mujoco.MjModel, camera_name: str, data: mujoco.MjData,
+              options: PalCameraOptions, n_frames: int) -> dict:
+    """The same frames with ``mipmap="nearest"`` and with culling off."""
+    variants = {}
+    for name, variant in (("mipmap_nearest", dataclasses.replace(options, mipmap="nearest")),
+                          ("no_culling", dataclasses.replace(options, cull=False))):
+        with PalCamera(model, camera_name, variant, np.random.default_rng(0)) as cam:
+            frame_ms, cpu_ms, _ = _frames(cam, model, data, max(10, n_frames // 2))
+        variants[name] = {"frame_ms": _stats(frame_ms), "cpu_ms": _stats(cpu_ms)}
+    return variants
+
+
 def bench_camera(n_frames: int = 50, options: PalCameraOptions | None = None) -> dict:
     """Time ``n_frames`` interlaced frames (after 3 warm-up frames); figures in ms.
 
@@ -114,39 +152,14 @@ def bench_camera(n_frames: int = 50, options: PalCameraOptions | None = None) ->
         corruption=CorruptionOptions(rate=0.2),
     )
     rng = np.random.default_rng(0)
-    stages: dict[str, list[float]] = {"render": [], "grey": [], "remap": [], "chain": []}
     with PalCamera(model, camera_name, options, rng) as cam:
-
-        def field(parity: int, record: bool) -> np.ndarray:
-            t0 = time.perf_counter()
-            raw = cam._render_raw(data)
-            t1 = time.perf_counter()
-            if not cam.options.colour:
-                raw = cv2.cvtColor(raw, cv2.COLOR_RGB2GRAY)
-            t2 = time.perf_counter()
-            out = cam.remap.remap_field(raw, parity, bottom_up=True)
-            t3 = time.perf_counter()
-            if record:
-                stages["render"].append((t1 - t0) * 1e3)
-                stages["grey"].append((t2 - t1) * 1e3)
-                stages["remap"].append((t3 - t2) * 1e3)
-            return out
-
-        total, cpu, stages["chain"] = _frames(cam, model, data, n_frames)
-        # the same two fields again, stage by stage (not part of frame_ms)
-        for i in range(n_frames + 3):
-            field(cam.options.older_parity, i >= 3)
-            field(1 - cam.options.older_parity, i >= 3)
+        total, cpu, chain = _frames(cam, model, data, n_frames)
+        stages = _field_stages(cam, data, n_frames)
         view = cam.view
         drawn = cam._renderer.scene.ngeom - cam._renderer.culled_last
         hidden = int(cam._renderer.hidden.sum())
         culled = cam._renderer.culled_last
-    variants = {}
-    for name, variant in (("mipmap_nearest", dataclasses.replace(options, mipmap="nearest")),
-                          ("no_culling", dataclasses.replace(options, cull=False))):
-        with PalCamera(model, camera_name, variant, np.random.default_rng(0)) as cam:
-            frame_ms, cpu_ms, _ = _frames(cam, model, data, max(10, n_frames // 2))
-        variants[name] = {"frame_ms": _stats(frame_ms), "cpu_ms": _stats(cpu_ms)}
+    variants = _variants(model, camera_name, data, options, n_frames)
     return {
         "scene": scene,
         "frames": n_frames,
@@ -160,7 +173,7 @@ def bench_camera(n_frames: int = 50, options: PalCameraOptions | None = None) ->
             "render_per_field": _stats(stages["render"]),
             "grey_per_field": _stats(stages["grey"]),
             "remap_per_field": _stats(stages["remap"]),
-            "chain_per_frame": _stats(stages["chain"]),
+            "chain_per_frame": _stats(chain),
         },
         "geoms": {"drawn": int(drawn), "culled": int(culled),
                   "never_visible": hidden},

@@ -4,7 +4,7 @@
 it as JSON. ``depth_frame_ms`` is the sensor's whole frame (``KinectRig.render``: render plus
 noise, from the raw depth buffer); ``render_ms`` and ``noise_ms`` time the parts separately
 (the noise-free render in metres, then ``apply_kinect_noise`` on it). It measures and asserts
-nothing (budgets in DESIGN.md: depth frame <= 10 ms, tracker <= 3 ms). Rendering uses
+nothing (docs/design.md, budgets: depth frame <= 10 ms, tracker <= 3 ms). Rendering uses
 ``nanoflie.models.build_world`` with a ceiling Kinect when available, otherwise a small scene of
 its own.
 """

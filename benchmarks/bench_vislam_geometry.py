@@ -66,6 +66,79 @@ def _time(fn: Callable[[], object], repeats: int) -> tuple[dict, list]:
     return stats, outs
 
 
+def _time_scenes(data: list[dict], fn: Callable[[dict], object]) -> tuple[dict, list]:
+    """:func:`_time` of ``fn(scene)`` over the scenes in order, one call each."""
+    it = iter(data)
+    return _time(lambda: fn(next(it)), len(data))
+
+
+def _rel_stats(outs: list) -> dict:
+    ok = [(s, r) for s, r in outs if r.ok]
+    err = [math.degrees(math.acos(min(1.0, float(r.t_C1inC0 @ s["t"]) / 0.3))) for s, r in ok]
+    return {
+        "success": len(ok) / len(outs),
+        "direction_error_deg_p50": float(np.median(err)) if err else None,
+        "inlier_recall_p50": float(np.median([r.inlier_mask[~s["out"]].mean() for s, r in ok]))
+        if ok
+        else None,
+        "n_iter_p50": float(np.median([r.n_iter for _, r in outs])),
+    }
+
+
+def _pose_stats(outs: list) -> dict:
+    ok = [(s, r) for s, r in outs if r.ok]
+    pos = [float(np.linalg.norm(r.p_CinW - s["t"])) * 100.0 for s, r in ok]
+    recall = [float(r.inlier_mask[~s["out"]].mean()) for s, r in ok]
+    return {
+        "success": len(ok) / len(outs),
+        "position_error_cm_p50": float(np.median(pos)) if pos else None,
+        "inlier_recall_p50": float(np.median(recall)) if recall else None,
+        "used_p3p": float(np.mean([r.used_p3p for _, r in ok])) if ok else None,
+        "n_iter_p50": float(np.median([r.n_iter for _, r in outs])),
+    }
+
+
+def _time_relative(data: list[dict], thr: float, rng: np.random.Generator) -> dict:
+    """The relative two-point RANSAC with an exact prior, then 1 deg off with refine_rotation."""
+    rel_ms, rel_out = _time_scenes(
+        data, lambda s: (s, g.ransac_relative_translation(s["b0"], s["b1"], s["R"], thr, rng))
+    )
+    refine_opts = RelativeTranslationOptions(refine_rotation=True, prior_error_deg=1.0)
+    tilt = g.so3_exp(np.radians([0.6, -0.6, 0.5]))  # a 1 deg error in the rotation prior
+
+    def rel_refined(s: dict) -> object:
+        res = g.ransac_relative_translation(s["b0"], s["b1"], tilt @ s["R"], thr, rng, refine_opts)
+        return s, res
+
+    relr_ms, relr_out = _time_scenes(data, rel_refined)
+    return {
+        "ransac_relative_translation_ms": rel_ms,
+        "relative": _rel_stats(rel_out),
+        "ransac_relative_translation_refine_rotation_1deg_prior_error_ms": relr_ms,
+        "relative_refine_rotation_1deg_prior_error": _rel_stats(relr_out),
+    }
+
+
+def _time_absolute(data: list[dict], thr: float, rng: np.random.Generator) -> dict:
+    """The absolute pose with a 1.1 deg prior (two-point) and a 60 deg one (P3P fallback)."""
+    drift = g.so3_exp(np.radians([1.0, 0.0, -0.5]))
+
+    def absolute(prior: np.ndarray) -> Callable[[dict], object]:
+        def run(s: dict) -> object:
+            return s, g.ransac_absolute_pose(s["b1"], s["X0"], prior @ s["R"], thr, rng)
+
+        return run
+
+    abs_ms, abs_out = _time_scenes(data, absolute(drift))
+    p3p_ms, p3p_out = _time_scenes(data, absolute(g.so3_exp(np.radians([60.0, 0.0, 0.0]))))
+    return {
+        "ransac_absolute_pose_2pt_ms": abs_ms,
+        "absolute_2pt": _pose_stats(abs_out),
+        "ransac_absolute_pose_p3p_fallback_ms": p3p_ms,
+        "absolute_p3p": _pose_stats(p3p_out),
+    }
+
+
 def bench_vislam_geometry(scenes: int = 60, seed: int = 0) -> dict:
     """Median / p95 ms per call and accuracy, over ``scenes`` random scenes."""
     cam = pal_fisheye_default()
@@ -73,95 +146,27 @@ def bench_vislam_geometry(scenes: int = 60, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     data = [_scene(rng, cam) for _ in range(scenes)]
     ransac_rng = np.random.default_rng(seed + 1)
-    it = iter(data)
-
-    def rel() -> object:
-        s = next(it)
-        return s, g.ransac_relative_translation(s["b0"], s["b1"], s["R"], thr, ransac_rng)
-
-    rel_ms, rel_out = _time(rel, scenes)
-    it = iter(data)
-    refine_opts = RelativeTranslationOptions(refine_rotation=True, prior_error_deg=1.0)
-    tilt = g.so3_exp(np.radians([0.6, -0.6, 0.5]))  # a 1 deg error in the rotation prior
-
-    def rel_refined() -> object:
-        s = next(it)
-        res = g.ransac_relative_translation(
-            s["b0"], s["b1"], tilt @ s["R"], thr, ransac_rng, refine_opts
-        )
-        return s, res
-
-    relr_ms, relr_out = _time(rel_refined, scenes)
+    relative = _time_relative(data, thr, ransac_rng)
+    absolute = _time_absolute(data, thr, ransac_rng)
+    tri_ms, _ = _time_scenes(
+        data, lambda s: g.triangulate_midpoint(s["b0"], s["b1"], s["R"], s["t"], 1.0, 1e-3, thr)
+    )
     drift = g.so3_exp(np.radians([1.0, 0.0, -0.5]))
-    it = iter(data)
 
-    def absolute(prior: np.ndarray | None) -> Callable[[], object]:
-        def run() -> object:
-            s = next(it)
-            R_prior = s["R"] if prior is None else prior @ s["R"]
-            res = g.ransac_absolute_pose(s["b1"], s["X0"], R_prior, thr, ransac_rng)
-            return s, res
-
-        return run
-
-    abs_ms, abs_out = _time(absolute(drift), scenes)
-    it = iter(data)
-    p3p_ms, p3p_out = _time(absolute(g.so3_exp(np.radians([60.0, 0.0, 0.0]))), scenes)
-    it = iter(data)
-
-    def tri() -> object:
-        s = next(it)
-        return g.triangulate_midpoint(s["b0"], s["b1"], s["R"], s["t"], 1.0, 1e-3, thr)
-
-    tri_ms, _ = _time(tri, scenes)
-    it = iter(data)
-
-    def refine() -> object:
-        s = next(it)
+    def refine(s: dict) -> object:
         keep = ~s["out"]
         R0 = drift @ s["R"]
         return g.refine_pose(s["b1"][keep], s["X0"][keep], R0, s["t"] + 0.02, iterations=8)
 
-    ref_ms, _ = _time(refine, scenes)
-
-    def rel_stats(outs: list) -> dict:
-        ok = [(s, r) for s, r in outs if r.ok]
-        err = [math.degrees(math.acos(min(1.0, float(r.t_C1inC0 @ s["t"]) / 0.3))) for s, r in ok]
-        return {
-            "success": len(ok) / len(outs),
-            "direction_error_deg_p50": float(np.median(err)) if err else None,
-            "inlier_recall_p50": float(np.median([r.inlier_mask[~s["out"]].mean() for s, r in ok]))
-            if ok
-            else None,
-            "n_iter_p50": float(np.median([r.n_iter for _, r in outs])),
-        }
-
-    def pose_stats(outs: list) -> dict:
-        ok = [(s, r) for s, r in outs if r.ok]
-        pos = [float(np.linalg.norm(r.p_CinW - s["t"])) * 100.0 for s, r in ok]
-        recall = [float(r.inlier_mask[~s["out"]].mean()) for s, r in ok]
-        return {
-            "success": len(ok) / len(outs),
-            "position_error_cm_p50": float(np.median(pos)) if pos else None,
-            "inlier_recall_p50": float(np.median(recall)) if recall else None,
-            "used_p3p": float(np.mean([r.used_p3p for _, r in ok])) if ok else None,
-            "n_iter_p50": float(np.median([r.n_iter for _, r in outs])),
-        }
-
+    ref_ms, _ = _time_scenes(data, refine)
     return {
         "scenes": scenes,
         "correspondences": N_POINTS,
         "outlier_fraction": OUTLIER_FRACTION,
         "noise_px": NOISE_PX,
         "threshold_px": THRESHOLD_PX,
-        "ransac_relative_translation_ms": rel_ms,
-        "relative": rel_stats(rel_out),
-        "ransac_relative_translation_refine_rotation_1deg_prior_error_ms": relr_ms,
-        "relative_refine_rotation_1deg_prior_error": rel_stats(relr_out),
-        "ransac_absolute_pose_2pt_ms": abs_ms,
-        "absolute_2pt": pose_stats(abs_out),
-        "ransac_absolute_pose_p3p_fallback_ms": p3p_ms,
-        "absolute_p3p": pose_stats(p3p_out),
+        **relative,
+        **absolute,
         "triangulate_midpoint_ms": tri_ms,
         "refine_pose_ms": ref_ms,
         "budget_ms_per_frame_whole_slam": 20.0,

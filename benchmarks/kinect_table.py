@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.flight import fly
 from nanoflie.outputs import compute_metrics
 from nanoflie.scenario import load_scenario
@@ -146,7 +147,7 @@ def vehicle_delay(
     # +pitch flies +x, +roll flies -y (cflib convention)
     for axis, col, sign in (("x", 1, 1.0), ("y", 2, -1.0)):
         acc = np.convolve(np.gradient(np.gradient(tk[:, col], t), t), box, "same")[keep]
-        cmd = sign * 9.81 * np.tan(np.radians(np.interp(t, sp[:, 0], sp[:, col])))[keep]
+        cmd = sign * GRAVITY_M_S2 * np.tan(np.radians(np.interp(t, sp[:, 0], sp[:, col])))[keep]
         lags = range(int(max_lag_s / dt))
         corr = [np.corrcoef(cmd[: len(cmd) - k], acc[k:])[0, 1] for k in lags]
         out[axis] = float(np.argmax(corr) * dt)

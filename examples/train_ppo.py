@@ -71,30 +71,12 @@ def evaluate(model, vecnorm, episodes: int, episode_s: float, settle_s: float) -
             "settle_s": settle_s, "rmse_cm_mean": mean}
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget-min", type=float, default=15.0, help="training wall-clock budget")
-    ap.add_argument("--out", default="runs/ppo_hover")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--eval-episodes", type=int, default=5)
-    args = ap.parse_args(argv)
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import torch
-    from stable_baselines3 import PPO
+def _budget_callback(budget_s: float):
+    """A stable-baselines3 callback that stops at the budget and records the learning curve:
+    (timesteps, wall s, episode return, episode length) per finished episode."""
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    torch.set_num_threads(1)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
 
     class Budget(BaseCallback):
-        """Stops at the budget; records (timesteps, wall, mean episode return, length)."""
-
         def __init__(self, budget_s: float):
             super().__init__()
             self.budget_s = budget_s
@@ -109,21 +91,16 @@ def main(argv: list[str] | None = None) -> int:
                                        float(ep["r"]), float(ep["l"])))
             return time.perf_counter() - self.t0 < self.budget_s
 
-    venv = VecNormalize(DummyVecEnv([make_env(TRAIN_CONFIG, args.seed)]), norm_obs=True,
-                        norm_reward=False, clip_obs=10.0)
-    model = PPO("MlpPolicy", venv, seed=args.seed, n_steps=2048, batch_size=128, n_epochs=10,
-                learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2,
-                ent_coef=0.0, policy_kwargs={"net_arch": [64, 64]}, verbose=0)
-    budget = Budget(60.0 * args.budget_min)
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=10**9, callback=budget)
-    train_s = time.perf_counter() - t0
-    model.save(out / "policy.zip")
-    venv.save(str(out / "vecnormalize.pkl"))
-    venv.training = False
+    return Budget(budget_s)
 
-    result = evaluate(model, venv, args.eval_episodes, episode_s=20.0, settle_s=5.0)
-    curve = np.array(budget.curve) if budget.curve else np.zeros((0, 4))
+
+def _plot_learning_curve(curve: np.ndarray, path: Path) -> None:
+    """Episode return (raw and a running mean) and episode length against env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     if len(curve):
         k = max(1, len(curve) // 50)
@@ -135,7 +112,40 @@ def main(argv: list[str] | None = None) -> int:
     ax[0].legend()
     ax[1].set(xlabel="env steps", ylabel="episode length (s)", title="time to crash or limit")
     fig.tight_layout()
-    fig.savefig(out / "learning_curve.png", dpi=100)
+    fig.savefig(path, dpi=100)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget-min", type=float, default=15.0, help="training wall-clock budget")
+    ap.add_argument("--out", default="runs/ppo_hover")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-episodes", type=int, default=5)
+    args = ap.parse_args(argv)
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    venv = VecNormalize(DummyVecEnv([make_env(TRAIN_CONFIG, args.seed)]), norm_obs=True,
+                        norm_reward=False, clip_obs=10.0)
+    model = PPO("MlpPolicy", venv, seed=args.seed, n_steps=2048, batch_size=128, n_epochs=10,
+                learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, clip_range=0.2,
+                ent_coef=0.0, policy_kwargs={"net_arch": [64, 64]}, verbose=0)
+    budget = _budget_callback(60.0 * args.budget_min)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=10**9, callback=budget)
+    train_s = time.perf_counter() - t0
+    model.save(out / "policy.zip")
+    venv.save(str(out / "vecnormalize.pkl"))
+    venv.training = False
+
+    result = evaluate(model, venv, args.eval_episodes, episode_s=20.0, settle_s=5.0)
+    curve = np.array(budget.curve) if budget.curve else np.zeros((0, 4))
+    _plot_learning_curve(curve, out / "learning_curve.png")
     summary = {
         "timesteps": int(model.num_timesteps),
         "train_wall_s": train_s,

@@ -1,4 +1,4 @@
-"""The ``nanoflie`` command line (the contract is in DESIGN.md).
+"""The ``nanoflie`` command line (the contract: docs/design.md, "Command line").
 
 Exit codes: 0 the run completed, 2 invalid input (the message names the problem), 1 an
 internal error.
@@ -44,7 +44,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log the loaded options")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_fly(sub)
+    _add_bench(sub)
+    sub.add_parser("list", help="list the bundled scenarios")
+    s = sub.add_parser(
+        "serve",
+        help="serve a simulated Crazyflie over CRTP/UDP for cflib",
+        description="Serve SCENARIO's simulated Crazyflie on udp://HOST:PORT in real time "
+        "(options: --host 127.0.0.1 --port 19850 --mocap-port --duration --seed --set --fast).",
+    )
+    s.add_argument("args", nargs=argparse.REMAINDER, help="SCENARIO [--host H] [--port P] ...")
+    _add_module_commands(sub)
+    return p
 
+
+def _add_fly(sub) -> None:
     f = sub.add_parser("fly", help="fly one scenario and write metrics, trajectories and figures")
     f.add_argument("scenario", help="a scenario name (see `nanoflie list`) or a YAML path")
     f.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
@@ -72,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     f.add_argument("--quiet", action="store_true", help="no progress bar or table")
 
+
+def _add_bench(sub) -> None:
     b = sub.add_parser("bench", help="benchmarks, written as JSON")
     b.add_argument(
         "which",
@@ -84,15 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--seconds", type=float, default=20.0, help="sim seconds for the physics benchmark"
     )
 
-    sub.add_parser("list", help="list the bundled scenarios")
 
-    s = sub.add_parser(
-        "serve",
-        help="serve a simulated Crazyflie over CRTP/UDP for cflib",
-        description="Serve SCENARIO's simulated Crazyflie on udp://HOST:PORT in real time "
-        "(options: --host 127.0.0.1 --port 19850 --mocap-port --duration --seed --set --fast).",
-    )
-    s.add_argument("args", nargs=argparse.REMAINDER, help="SCENARIO [--host H] [--port P] ...")
+def _add_module_commands(sub) -> None:
+    """One subcommand per :data:`COMMAND_MODULES` entry, its arguments from the module."""
     for name, (module, text) in COMMAND_MODULES.items():
         try:
             mod = importlib.import_module(module)
@@ -105,7 +115,6 @@ def build_parser() -> argparse.ArgumentParser:
         s = sub.add_parser(name, help=text, description=(mod.__doc__ or text).strip())
         mod.add_arguments(s)
         s.set_defaults(_run=mod.run)
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -79,21 +79,68 @@ def _join(prefix: str, name: str) -> str:
     return f"{prefix}.{name}" if prefix else name
 
 
+def _convert_union(
+    tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, key: str
+) -> Any:
+    """The first member of the union ``tp`` that loads ``value`` (None for an Optional)."""
+    args = get_args(tp)
+    if value is None and type(None) in args:
+        return None
+    for arg in args:
+        if arg is type(None):
+            continue
+        try:
+            return _convert(arg, value, meta, file=file, key=key)
+        except ScenarioError:
+            continue
+    raise ScenarioError(f"value {value!r} does not match {tp}", file=file, key=key)
+
+
+def _convert_sequence(
+    tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, key: str
+) -> Any:
+    """A tuple (fixed-length or ``tuple[T, ...]``) or a list, item by item."""
+    origin, args = get_origin(tp), get_args(tp)
+    if not isinstance(value, (list, tuple)):
+        raise ScenarioError(f"expected a list, got {value!r}", file=file, key=key)
+    fixed = origin is tuple and args and args[-1] is not Ellipsis
+    if fixed and len(args) != len(value):
+        raise ScenarioError(f"expected {len(args)} values, got {len(value)}", file=file, key=key)
+    item_types = args if fixed else [args[0] if args else Any] * len(value)
+    items = [
+        _convert(it, v, meta, file=file, key=f"{key}[{i}]")
+        for i, (it, v) in enumerate(zip(item_types, value, strict=True))
+    ]
+    return tuple(items) if origin is tuple else items
+
+
+def _convert_number(
+    tp: type, value: Any, meta: Mapping[str, Any], *, file: str | None, key: str
+) -> int | float:
+    """An int or float, finite and within the field's ``min`` .. ``max``; bools are refused."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"expected a number, got {value!r}", file=file, key=key)
+    if tp is int and not float(value).is_integer():
+        raise ScenarioError(f"expected an integer, got {value!r}", file=file, key=key)
+    number = tp(value)
+    if isinstance(number, float) and not math.isfinite(number):
+        raise ScenarioError(f"expected a finite number, got {value!r}", file=file, key=key)
+    lo, hi = meta.get("min"), meta.get("max")
+    if (lo is not None and number < lo) or (hi is not None and number > hi):
+        raise ScenarioError(
+            f"{number} is out of range; allowed: {lo if lo is not None else '-inf'} .. "
+            f"{hi if hi is not None else 'inf'}",
+            file=file,
+            key=key,
+        )
+    return number
+
+
 def _convert(tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, key: str) -> Any:
     origin = get_origin(tp)
     args = get_args(tp)
     if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _convert(arg, value, meta, file=file, key=key)
-            except ScenarioError as exc:
-                errors.append(str(exc))
-        raise ScenarioError(f"value {value!r} does not match {tp}", file=file, key=key)
+        return _convert_union(tp, value, meta, file=file, key=key)
     if origin is Literal:
         if value not in args:
             allowed = ", ".join(repr(a) for a in args)
@@ -102,22 +149,7 @@ def _convert(tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, 
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, file=file, key=key)
     if origin in (tuple, list):
-        if not isinstance(value, (list, tuple)):
-            raise ScenarioError(f"expected a list, got {value!r}", file=file, key=key)
-        if origin is tuple and args and args[-1] is not Ellipsis and len(args) != len(value):
-            raise ScenarioError(
-                f"expected {len(args)} values, got {len(value)}", file=file, key=key
-            )
-        item_types = (
-            args
-            if (origin is tuple and args and args[-1] is not Ellipsis)
-            else [args[0] if args else Any] * len(value)
-        )
-        items = [
-            _convert(it, v, meta, file=file, key=f"{key}[{i}]")
-            for i, (it, v) in enumerate(zip(item_types, value, strict=True))
-        ]
-        return tuple(items) if origin is tuple else items
+        return _convert_sequence(tp, value, meta, file=file, key=key)
     if origin is dict:
         if not isinstance(value, Mapping):
             raise ScenarioError(f"expected a mapping, got {value!r}", file=file, key=key)
@@ -133,22 +165,7 @@ def _convert(tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, 
             raise ScenarioError(f"expected true or false, got {value!r}", file=file, key=key)
         return value
     if tp in (int, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"expected a number, got {value!r}", file=file, key=key)
-        if tp is int and not float(value).is_integer():
-            raise ScenarioError(f"expected an integer, got {value!r}", file=file, key=key)
-        number = tp(value)
-        if isinstance(number, float) and not math.isfinite(number):
-            raise ScenarioError(f"expected a finite number, got {value!r}", file=file, key=key)
-        lo, hi = meta.get("min"), meta.get("max")
-        if (lo is not None and number < lo) or (hi is not None and number > hi):
-            raise ScenarioError(
-                f"{number} is out of range; allowed: {lo if lo is not None else '-inf'} .. "
-                f"{hi if hi is not None else 'inf'}",
-                file=file,
-                key=key,
-            )
-        return number
+        return _convert_number(tp, value, meta, file=file, key=key)
     if tp is str:
         if not isinstance(value, str):
             raise ScenarioError(f"expected a string, got {value!r}", file=file, key=key)

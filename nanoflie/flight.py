@@ -86,7 +86,7 @@ def fly(
 
     def truth():
         s = vehicle.truth()
-        return s.t, s.p_BinW.copy(), s.q_WtoB_wxyz.copy()
+        return s.t, s.p_BinW, s.q_WtoB_wxyz
 
     observers = list(observers)
     ctx = FlightContext(sc, world, vehicle, rngs, truth, observers)
@@ -109,26 +109,29 @@ def fly(
     wall0 = time.perf_counter()
     try:
         loop.run(progress)
-        result = FlightResult(
-            scenario=sc,
-            seed=seed,
-            log=loop.log,
-            timeline=timeline,
-            stable=loop.failure is None,
-            failure=loop.failure,
-            duration_s=vehicle.t,
-            wall_s=time.perf_counter() - wall0,
-            flight_time_s=loop.flight_time,
-            estimator_name=source.name,
-            vehicle=vehicle,
-            source_diagnostics=source.diagnostics(),
-            pose_loss=loop.failsafe.events,
-            scored_estimates=(
-                source.scored_estimates() if hasattr(source, "scored_estimates") else None
-            ),
-        )
+        result = _result(sc, seed, loop, source, vehicle, time.perf_counter() - wall0)
     finally:
         source.close()
         for obs in observers:
             obs.finish(result)
     return result
+
+
+def _result(sc: Scenario, seed: int, loop: FlightLoop, source, vehicle, wall_s: float):
+    scored = source.scored_estimates() if hasattr(source, "scored_estimates") else None
+    return FlightResult(
+        scenario=sc,
+        seed=seed,
+        log=loop.log,
+        timeline=loop.timeline,
+        stable=loop.failure is None,
+        failure=loop.failure,
+        duration_s=vehicle.t,
+        wall_s=wall_s,
+        flight_time_s=loop.flight_time,
+        estimator_name=source.name,
+        vehicle=vehicle,
+        source_diagnostics=source.diagnostics(),
+        pose_loss=loop.failsafe.events,
+        scored_estimates=scored,
+    )

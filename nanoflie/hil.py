@@ -43,17 +43,19 @@ import numpy as np
 from nanoflie.config import bounded
 from nanoflie.errors import LinkError, ScenarioError
 from nanoflie.flight import make_controller
+from nanoflie.hardware.streams import PORT_OFFSETS
 from nanoflie.loop import ZERO, FlightLoop, FlightResult, LoopOptions, TruthRow, WallClock
 from nanoflie.messages import PoseEstimate, Setpoint
 from nanoflie.mission import Timeline
 from nanoflie.rng import RandomStreams
 from nanoflie.scenario import Scenario
-from nanoflie.sources import FlightContext, FlightObserver
+from nanoflie.sources import FlightContext, FlightObserver, source_factory
+from nanoflie.sources.streams import SourceStreams
 
 logger = logging.getLogger(__name__)
 
-MOCAP_OFFSET = 100  # as nanoflie.hardware.mocap.MOCAP_PORT_OFFSET
-TRUTH_OFFSET = 101  # as nanoflie.serve.TRUTH_PORT_OFFSET
+MOCAP_OFFSET = PORT_OFFSETS["mocap"]
+TRUTH_OFFSET = PORT_OFFSETS["truth"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,9 @@ class HilOptions:
     poll_s: float = bounded(0.001, 0.0002, 0.05, "loop sleep while waiting for poses")
     first_pose_timeout_s: float = bounded(5.0, 0.1, 120.0, "wait for the streams to start")
     land_speed_m_s: float = bounded(0.5, 0.0, 5.0, "descend after the mission; 0: cut at once")
+    video: str = ""  # the PAL video (device or URL); empty: the udp:// server's video stream
+    depth: str = ""  # the depth stream, host:port; empty: the udp:// server's
+    baro: str = ""  # the ground barometer stream, host:port; empty: the udp:// server's
     cflib: Any = None  # a CflibOptions; None: its defaults plus the barometer at 10 Hz
 
 
@@ -119,64 +124,10 @@ def _percentiles_ms(values: list[float]) -> dict[str, float | None]:
     }
 
 
-class PoseStream:
-    """A UDP pose stream (mocap or truth) as a polled sensor stream, in flight time."""
-
-    def __init__(self, name: str, address: Address, clock: Callable[[], float]):
-        from nanoflie.hardware.mocap import UdpMocapSource
-
-        self.name, self.address = name, address
-        self.receiver = UdpMocapSource(*address, clock=clock)
-        self.t0 = 0.0
-
-    def start(self) -> None:
-        self.receiver.start()
-
-    def next_event_t(self) -> float:
-        return float("inf")
-
-    def poll(self, t: float) -> list[PoseEstimate]:
-        return [_shift(p, self.t0, None) for p in self.receiver.poses()]
-
-    def counts(self) -> dict[str, int]:
-        r = self.receiver
-        return {"received": r.received, "lost": r.lost, "malformed": r.malformed}
-
-    def close(self) -> None:
-        self.receiver.close()
-
-
-def _shift(pose: PoseEstimate, t0: float, source: str | None) -> PoseEstimate:
-    t_rx = None if pose.t_receive is None else pose.t_receive - t0
-    return replace(pose, t=pose.t - t0, t_receive=t_rx, source=source or pose.source)
-
-
-class StreamPoseSource:
-    """Poses straight from a hardware pose stream (motion capture) as the loop's pose source."""
-
-    def __init__(self, stream: PoseStream, name: str = "mocap"):
-        self.stream, self.name = stream, name
-
-    def next_event_t(self) -> float:
-        return float("inf")
-
-    def advance(self, t: float) -> list[PoseEstimate]:
-        return self.stream.poll(t)
-
-    def feed_telemetry(self, messages: list[object]) -> None:
-        pass
-
-    def diagnostics(self) -> dict[str, Any]:
-        return {}
-
-    def close(self) -> None:
-        pass
-
-
 class StreamTruth:
     """Ground-truth rows from a truth stream, at the samples' own times."""
 
-    def __init__(self, stream: PoseStream):
+    def __init__(self, stream):
         self.stream = stream
         self.latest: TruthRow | None = None
 
@@ -270,54 +221,121 @@ class _Latency:
             self.loop_delay.append(t - pose.t_receive)
 
 
-class _Streams:
-    """The hardware streams of one flight, with their common flight-time origin."""
+class HardwareStreams:
+    """The hardware streams of one flight: the pose source's, the truth stream, one origin.
 
-    def __init__(self, mocap_addr: Address, truth_addr: Address | None, clock):
-        self.mocap = PoseStream("mocap", mocap_addr, clock)
-        self.truth = None if truth_addr is None else PoseStream("truth", truth_addr, clock)
+    For ``udp://`` (``nanoflie serve``) every stream sits at its offset from the CRTP port
+    (:func:`nanoflie.hardware.streams.side_ports`); the scenario's pose source picks which it
+    reads: motion capture for ``mocap``, the PAL video (and mocap for the start procedure, and
+    the ground barometer) for ``vislam``, the depth stream for ``kinect``.
+    """
 
-    def all(self) -> list[PoseStream]:
-        return [s for s in (self.mocap, self.truth) if s is not None]
+    def __init__(self, sc: Scenario, uri: str, o: HilOptions, clock: Callable[[], float]):
+        from nanoflie.hardware.stream_readers import MocapPoseStream
 
-    def start(self) -> None:
-        for s in self.all():
-            s.start()
+        mocap_addr, truth_addr = stream_addresses(uri, o)
+        self.addresses = {"mocap": mocap_addr, "truth": truth_addr}
+        self.mocap = MocapPoseStream(mocap_addr, clock)
+        self.truth = None if truth_addr is None else MocapPoseStream(truth_addr, clock)
+        self.source = _source_streams(sc, uri, o, clock, self.mocap)
+        self.truth_is_mocap = sc.pose_source.kind in ("mocap", "truth")
+
+    def all(self) -> list:
+        s = self.source
+        found = [self.mocap, self.truth, s.frames, s.depth, s.ground_baro]
+        return [x for x in found if x is not None]
 
     def set_origin(self, t0: float) -> None:
         for s in self.all():
             s.t0 = t0
+
+    def counts(self) -> dict[str, dict[str, int] | None]:
+        out = {"mocap": dict(self.mocap.counts)}
+        out["truth"] = None if self.truth is None else dict(self.truth.counts)
+        for name in ("frames", "depth", "ground_baro"):
+            stream = getattr(self.source, name)
+            if stream is not None:
+                out[name] = dict(stream.counts)
+        return out
 
     def close(self) -> None:
         for s in self.all():
             s.close()
 
 
-def wait_for_streams(streams: _Streams, link: CflibLink, timeout_s: float, clock) -> PoseEstimate:
-    """Block until the pose (and truth) streams deliver; returns the first truth-like pose.
+def _source_streams(sc: Scenario, uri: str, o: HilOptions, clock, mocap) -> SourceStreams:
+    """The streams the scenario's pose source reads on hardware."""
+    from nanoflie.hardware import stream_readers as readers
+    from nanoflie.hardware.camera import VideoCaptureOptions
+    from nanoflie.hardware.streams import side_ports, video_url
+
+    ps = sc.pose_source
+    parsed = urlparse(uri)
+    host = o.mocap_host or parsed.hostname or "127.0.0.1"
+    ports = side_ports(parsed.port) if parsed.scheme == "udp" and parsed.port else None
+
+    def side(name: str, given: str):
+        if given:
+            return given
+        if ports is None:
+            raise ScenarioError(
+                f"pose source {ps.kind!r} over {uri} needs the {name} stream: "
+                f"set HilOptions.{name}",
+                key="--vehicle",
+            )
+        return video_url(host, ports["video"]) if name == "video" else (host, ports[name])
+
+    if ps.kind in ("mocap", "truth"):
+        return SourceStreams(mocap=mocap)
+    if ps.kind == "kinect":
+        depth = readers.DepthNetStream(_address(side("depth", o.depth)), clock)
+        return SourceStreams(mocap=mocap if ps.kinect.control == "truth" else None, depth=depth)
+    vo = ps.vislam
+    cam = VideoCaptureOptions(fps=vo.camera.fps)
+    frames = readers.VideoFrameStream(side("video", o.video), clock, options=cam)
+    baro = readers.GroundBaroStream(_address(side("baro", o.baro)), clock)
+    needs_mocap = vo.control_from == "mocap" or vo.bootstrap == "mocap"
+    return SourceStreams(mocap=mocap if needs_mocap else None, frames=frames, ground_baro=baro)
+
+
+def _address(value) -> Address:
+    if isinstance(value, tuple):
+        return value
+    host, _, port = str(value).rpartition(":")
+    return (host or "127.0.0.1", int(port))
+
+
+def wait_for_streams(streams: HardwareStreams, link: CflibLink, timeout_s: float, clock):
+    """Block until the pose (and truth) streams deliver; returns the flight-time origin.
 
     Zero setpoints go out meanwhile (they keep the commander's thrust lock released) and the
     telemetry is drained, so nothing stale reaches the flight.
     """
     t_wait = clock()
-    first: dict[str, PoseEstimate] = {}
+    waited = [s for s in (streams.mocap, streams.truth) if s is not None]
     while clock() - t_wait < timeout_s:
         link.vehicle.send_setpoint(ZERO)
         link.vehicle.telemetry()
-        for s in streams.all():
-            poses = s.receiver.poses()
-            if poses and s.name not in first:
-                first[s.name] = poses[-1]
-        if len(first) == len(streams.all()):
-            return first.get("truth", first["mocap"])
+        for s in waited:
+            s.poll(0.0)  # before the origin: moves what arrived into the stream's queue
+        if all(s.first_receive is not None for s in waited):
+            return clock()
         time.sleep(0.01)
-    missing = streams.mocap if "mocap" not in first else streams.truth
-    host, port = missing.address
+    missing = "mocap" if streams.mocap.first_receive is None else "truth"
+    host, port = streams.addresses[missing]
     raise LinkError(
         f"no pose stream at udp {host}:{port} within {timeout_s} s; is `nanoflie serve` "
         "running (it streams mocap on port + 100 and the ground truth on port + 101), or set "
         "HilOptions.mocap_port / truth_port"
     )
+
+
+def _start_pose(streams: HardwareStreams) -> PoseEstimate:
+    """The newest pose before the origin (the truth stream's, else mocap's); the rest dropped."""
+    first = streams.mocap.poll(0.0)
+    if streams.truth is not None:
+        first = streams.truth.poll(0.0) or first
+    return first[-1]
 
 
 def fly_vehicle(
@@ -335,7 +353,7 @@ def fly_vehicle(
     Raises LinkError when the link is lost or a stream never starts (thrust 0 is sent first
     when the link still works) and ScenarioError for a mission the wall-clock loop cannot fly.
     """
-    from nanoflie.hardware.crazyflie import CflibOptions, CflibVehicle
+    from nanoflie.hardware.crazyflie import CflibVehicle
 
     o = options or HilOptions()
     seed = sc.seed if seed is None else seed
@@ -344,15 +362,14 @@ def fly_vehicle(
             "until_battery_empty is not flown in the loop with hardware",
             key="mission.until_battery_empty",
         )
-    mocap_addr, truth_addr = stream_addresses(uri, o)
-    streams = _Streams(mocap_addr, truth_addr, clock)
-    vehicle = CflibVehicle(uri, o.cflib or CflibOptions(baro_period_ms=100), clock=clock)
+    vehicle = CflibVehicle(uri, o.cflib or _cflib_options(sc), clock=clock)
     link = CflibLink(vehicle, sc.name, clock)
     observers = list(observers)
     result: FlightResult | None = None
+    streams: HardwareStreams | None = None
     started = False
     try:
-        streams.start()
+        streams = HardwareStreams(sc, uri, o, clock)
         vehicle.connect()
         started = True
         result = _fly(sc, seed, duration_s, progress, observers, o, clock, streams, link)
@@ -362,13 +379,22 @@ def fly_vehicle(
                 link.cut()
         finally:
             vehicle.close()
-            streams.close()
+            if streams is not None:
+                streams.close()
             for obs in observers if started else ():
                 obs.finish(result)
     return result
 
 
-def _fly(sc, seed, duration_s, progress, observers, o: HilOptions, clock, streams, link):
+def _cflib_options(sc: Scenario):
+    """cflib's log blocks at the scenario's telemetry rates (the barometer at least 10 Hz)."""
+    from nanoflie.hardware.crazyflie import CflibOptions
+
+    baro_hz = max(10.0, sc.vehicle.telemetry.baro_hz)
+    return CflibOptions(baro_period_ms=int(round(100.0 / baro_hz)) * 10)
+
+
+def _fly(sc, seed, duration_s, progress, observers, o, clock, streams: HardwareStreams, link):
     wall = WallClock(clock, o.poll_s)
     truth = StreamTruth(streams.truth) if streams.truth is not None else PoseTruth()
 
@@ -378,13 +404,13 @@ def _fly(sc, seed, duration_s, progress, observers, o: HilOptions, clock, stream
         return truth.latest
 
     ctx = FlightContext(sc, None, link.vehicle, RandomStreams.spawn(seed), truth_now, observers)
+    source = source_factory(sc.pose_source.kind)(ctx, streams.source)
     for obs in observers:
         obs.start(ctx)  # before the clock starts: a recorder may take seconds to open
-    first = wait_for_streams(streams, link, o.first_pose_timeout_s, clock)
-    t0 = wall.start()
+    t0 = wait_for_streams(streams, link, o.first_pose_timeout_s, clock)
+    wall.t0 = link.t0 = t0
     streams.set_origin(t0)
-    link.t0 = t0
-    start_p = np.asarray(first.p_BinW, dtype=float)
+    start_p = np.asarray(_start_pose(streams).p_BinW, dtype=float)
     timeline = Timeline.from_scenario(sc, start_p)
     t_end = timeline.t_end if duration_s is None else min(duration_s, timeline.t_end)
     latency = _Latency(wall.now)
@@ -393,41 +419,44 @@ def _fly(sc, seed, duration_s, progress, observers, o: HilOptions, clock, stream
         land_speed_m_s=o.land_speed_m_s,
         land_z=float(start_p[2]),
         on_pose=latency,
-        on_failure=lambda why: logger.error(
-            "HIL flight of %s: %s; cutting the motors", sc.name, why
-        ),
+        on_failure=lambda why: logger.error("HIL flight of %s: %s; cutting motors", sc.name, why),
     )
-    source = StreamPoseSource(streams.mocap)
     loop_observers = observers + ([truth] if isinstance(truth, PoseTruth) else [])
+    controller = make_controller(sc)
     loop = FlightLoop(
-        sc, timeline, wall, link, truth, source, make_controller(sc), loop_observers, loop_options
+        sc, timeline, wall, link, truth, source, controller, loop_observers, loop_options
     )
-    t = loop.run(progress)
-    link.cut()
-    duration = min(t, t_end)
+    try:
+        t = loop.run(progress)
+    finally:
+        link.cut()
+        diagnostics = source.diagnostics()
+        source.close()
+    return _result(sc, seed, loop, source, link, streams, latency, min(t, t_end), diagnostics)
+
+
+def _result(sc, seed, loop, source, link, streams, latency, duration, source_diag):
+    v = link.vehicle
+    scored = source.scored_estimates() if hasattr(source, "scored_estimates") else None
     return FlightResult(
         scenario=sc,
         seed=seed,
         log=loop.log,
-        timeline=timeline,
+        timeline=loop.timeline,
         stable=loop.failure is None,
         failure=loop.failure,
         duration_s=duration,
         wall_s=duration,
         flight_time_s=None,
         estimator_name=source.name,
-        vehicle=HilVehicleInfo(
-            link.vehicle.uri,
-            float(link.vehicle.downlink_B_s),
-            link.vehicle.connect_time_s,
-            dict(link.vehicle.counts),
-        ),
-        source_diagnostics=_diagnostics(sc, link, streams, loop, latency),
+        vehicle=HilVehicleInfo(v.uri, float(v.downlink_B_s), v.connect_time_s, dict(v.counts)),
+        source_diagnostics={**source_diag, **_diagnostics(sc, link, streams, loop, latency)},
         pose_loss=loop.failsafe.events,
+        scored_estimates=scored,
     )
 
 
-def _diagnostics(sc, link: CflibLink, streams: _Streams, loop, latency: _Latency) -> dict:
+def _diagnostics(sc, link: CflibLink, streams: HardwareStreams, loop, latency) -> dict:
     est = link.vehicle.clock_estimate()
     lag_s = sc.pose_source.mocap.lag_s
     return {
@@ -446,7 +475,8 @@ def _diagnostics(sc, link: CflibLink, streams: _Streams, loop, latency: _Latency
         "setpoints_sent": link.setpoints_sent,
         "telemetry": dict(link.vehicle.counts),
         "loop_overruns": loop.overruns,
-        "mocap": streams.mocap.counts(),
-        "truth": None if streams.truth is None else streams.truth.counts(),
+        "streams": streams.counts(),
+        "mocap": streams.counts()["mocap"],
+        "truth": streams.counts()["truth"],
         "ground_truth": "served truth stream" if streams.truth is not None else "mocap poses",
     }

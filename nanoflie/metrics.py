@@ -1,4 +1,4 @@
-"""Flight and estimator metrics for ``metrics.json`` (DESIGN.md), following thesis ch. 7.
+"""Flight and estimator metrics for ``metrics.json`` (docs/design.md), following thesis ch. 7.
 
 - Hover (thesis ch. 7.4, Table 7.5): per-axis and 3-D Euclidean RMSE and maximum of the
   error between the reference and the ground-truth position, in cm.

@@ -51,31 +51,20 @@ def trajectories(result: FlightResult) -> tuple[Trajectory, Trajectory]:
     return gt, e_traj
 
 
-def compute_metrics(result: FlightResult) -> dict:
-    a = result.log.arrays()
-    out: dict = {
-        "scenario": result.scenario.name,
-        "seed": int(result.seed),
-        "duration_s": float(result.duration_s),
-        "stable": bool(result.stable),
-    }
-    if not result.stable:
-        out["failure"] = result.failure
+def _pose_loss_metrics(result: FlightResult) -> dict:
+    """Episodes without a pose, the longest one (s) and whether the vehicle landed blind."""
     episodes = [
         (t1 if t1 is not None else result.duration_s) - t0 for t0, t1, _ in result.pose_loss
     ]
-    out["pose_loss"] = {
+    return {
         "episodes": len(episodes),
         "longest_s": float(max(episodes, default=0.0)),
         "landed_blind": any(kind == "landed" for _, _, kind in result.pose_loss),
     }
-    hover = a["record"] == "hover"
-    if hover.any():
-        out["hover"] = hover_metrics(a["p_ref"][hover], a["p_gt"][hover])
-        out["hover"]["window_s"] = float(hover.sum() * 0.01)
-    steps = step_events(result)
-    if steps:
-        out["waypoints"] = waypoint_metrics(a["t"], a["p_gt"], steps)
+
+
+def _estimator_metrics(result: FlightResult) -> dict:
+    """The estimate's ATE against the ground truth, and the source's diagnostics."""
     gt, est = trajectories(result)
     est_block: dict = {"name": result.estimator_name, "frames": len(est), "lost_frames": 0}
     if len(est) >= 3:
@@ -103,7 +92,28 @@ def compute_metrics(result: FlightResult) -> dict:
         }
     if diag:
         est_block["diagnostics"] = diag
-    out["estimator"] = est_block
+    return est_block
+
+
+def compute_metrics(result: FlightResult) -> dict:
+    a = result.log.arrays()
+    out: dict = {
+        "scenario": result.scenario.name,
+        "seed": int(result.seed),
+        "duration_s": float(result.duration_s),
+        "stable": bool(result.stable),
+    }
+    if not result.stable:
+        out["failure"] = result.failure
+    out["pose_loss"] = _pose_loss_metrics(result)
+    hover = a["record"] == "hover"
+    if hover.any():
+        out["hover"] = hover_metrics(a["p_ref"][hover], a["p_gt"][hover])
+        out["hover"]["window_s"] = float(hover.sum() * 0.01)
+    steps = step_events(result)
+    if steps:
+        out["waypoints"] = waypoint_metrics(a["t"], a["p_gt"], steps)
+    out["estimator"] = _estimator_metrics(result)
     out["realtime_factor"] = float(result.realtime_factor)
     if result.flight_time_s is not None:
         out["flight_time_s"] = float(result.flight_time_s)

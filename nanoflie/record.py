@@ -27,11 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.errors import ScenarioError
 from nanoflie.sources import FlightContext, FlightObserver
 
-G = 9.80665
-RAD = 180.0 / np.pi
 _CAMERA_KEY, _KINECT_KEY = 101, 102  # SeedSequence spawn keys for the recorder's own sensors
 
 
@@ -120,9 +119,9 @@ class EurocRecorder(FlightObserver):
             "comment": "MPU-6050 as the firmware reads it (bias-calibrated after start-up)",
             "T_BS": {"cols": 4, "rows": 4, "data": np.eye(4).ravel().tolist()},
             "rate_hz": float(self.vehicle.profile.rate_hz),
-            "gyroscope_noise_density": o.gyro_density_deg_s_rthz / RAD,
-            "gyroscope_random_walk": o.gyro_bias_walk_deg_s_rts / RAD,
-            "accelerometer_noise_density": o.acc_density_ug_rthz * 1e-6 * G,
+            "gyroscope_noise_density": o.gyro_density_deg_s_rthz / DEG_PER_RAD,
+            "gyroscope_random_walk": o.gyro_bias_walk_deg_s_rts / DEG_PER_RAD,
+            "accelerometer_noise_density": o.acc_density_ug_rthz * 1e-6 * GRAVITY_M_S2,
             "accelerometer_random_walk": 0.0,
         }
         (self.root / "imu0/sensor.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -207,8 +206,9 @@ class EurocRecorder(FlightObserver):
         v = self.vehicle
         g, a = v.gyro_deg, v.acc_g
         t_tick = self._n["imu"] * self.imu_period
-        self._csv["imu"].write(t_ns(t_tick), g[0] / RAD, g[1] / RAD, g[2] / RAD,
-                               a[0] * G, a[1] * G, a[2] * G)
+        self._csv["imu"].write(t_ns(t_tick),
+                               g[0] / DEG_PER_RAD, g[1] / DEG_PER_RAD, g[2] / DEG_PER_RAD,
+                               a[0] * GRAVITY_M_S2, a[1] * GRAVITY_M_S2, a[2] * GRAVITY_M_S2)
         self._n["imu"] += 1
         self._due["imu"] = self._n["imu"] * self.imu_period + self.dt
 
@@ -217,7 +217,7 @@ class EurocRecorder(FlightObserver):
         s = v.truth()
         bw = np.array(v.imu.gyro_bias, float)
         if v.calibrator.calibrated:
-            bw = bw - np.asarray(v.calibrator.bias, float) / RAD
+            bw = bw - np.asarray(v.calibrator.bias, float) / DEG_PER_RAD
         self._gt.append((s.t, s.p_BinW, s.q_WtoB_wxyz, s.v_BinW, bw, np.array(v.imu.acc_bias)))
         self._n["gt"] += 1
         self._due["gt"] = self._n["gt"] * self.gt_period

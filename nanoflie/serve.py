@@ -32,19 +32,23 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
+from nanoflie.assemble import build_vehicle as assemble_vehicle
+from nanoflie.assemble import scenario_world
 from nanoflie.config import bounded
 from nanoflie.errors import LinkError, ScenarioError
 from nanoflie.hardware.mocap import MOCAP_PORT_OFFSET, encode_sample
+from nanoflie.hardware.streams import PORT_OFFSETS, side_ports
+from nanoflie.rng import RandomStreams
 from nanoflie.scenario import Scenario, load_scenario
-from nanoflie.sim.crazyflie import SimCrazyflie
+from nanoflie.serve_streams import SensorStreamStats, ServeSensors
 from nanoflie.sim.crtp.peer import DEFAULT_PORT, CrtpPeer, PeerOptions
 from nanoflie.sim.crtp.sim_bridge import SimFirmwareBridge
 from nanoflie.sim.mocap import MocapOptions, MocapSource
-from nanoflie.sim.world import World
+from nanoflie.sources import source_factory
 
 logger = logging.getLogger(__name__)
 
-TRUTH_PORT_OFFSET = MOCAP_PORT_OFFSET + 1
+TRUTH_PORT_OFFSET = PORT_OFFSETS["truth"]
 TRUTH_HZ = 100.0  # the ground-truth stream's rate, as the flight loop's log
 
 
@@ -64,17 +68,15 @@ class ServeStats:
     mocap_subscribers: int
     max_step_lag_s: float  # largest wall-minus-sim lag seen after a tick
     skipped_s: float  # sim time skipped because stepping fell too far behind
+    frames_dropped: int = 0  # camera and depth frames not rendered: the renderer was behind
+    sensors: SensorStreamStats | None = None  # the sensor streams (nanoflie.serve_streams)
 
 
 def build_vehicle(sc: Scenario, seed: int | None = None):
     """The scenario's world and vehicle, as :func:`nanoflie.flight.fly` builds them."""
-    from nanoflie.flight import spawn_rngs
-
-    rngs = spawn_rngs(sc.seed if seed is None else seed)
-    mo = sc.vehicle.motors
-    tau = mo.time_constant_s if mo.lag else None
-    world = World(sc.vehicle.model, sc.world, motor_time_constant_s=tau)
-    return SimCrazyflie(world, sc.vehicle, rngs), rngs
+    rngs = RandomStreams.spawn(sc.seed if seed is None else seed)
+    world = scenario_world(sc, source_factory(sc.pose_source.kind))  # the Kinect, if it flies one
+    return assemble_vehicle(sc, world, rngs), rngs
 
 
 class SimServer:
@@ -110,6 +112,8 @@ class SimServer:
         if scenario.pose_source.kind == "truth":
             mo = replace(MocapOptions(), lag_s=0.0, noise_std_m=0.0, noise_yaw_deg=0.0)
         self.mocap = MocapSource(mo, rngs.pose, self._truth)
+        self.sensors = ServeSensors(scenario, self.vehicle, rngs, host,
+                                    lambda t: self._unix0 + t - self._sim_offset)
         self._mocap_sock: socket.socket | None = None
         self._subscribers: dict[tuple[str, int], float] = {}
         self._seq = 0
@@ -158,12 +162,18 @@ class SimServer:
             sock.setblocking(False)
             socks.append(sock)
         self._mocap_sock, self._truth_sock = socks
+        try:
+            self.sensors.start(side_ports(self.peer.port if self._port_req else 0))
+        except BaseException:
+            self.close()
+            raise
         logger.info("serving %s on %s, mocap on udp %s:%d",
                     self.scenario.name, self.uri, *self.mocap_address)
         return self
 
     def close(self) -> None:
         self.peer.stop()
+        self.sensors.close()
         for sock in (self._mocap_sock, self._truth_sock):
             if sock is not None:
                 sock.close()
@@ -178,7 +188,8 @@ class SimServer:
     def stats(self) -> ServeStats:
         wall = 0.0 if self._wall0 is None else time.monotonic() - self._wall0
         return ServeStats(self.vehicle.t, wall, self.mocap_sent, len(self._subscribers),
-                          self.max_step_lag_s, self.skipped_s)
+                          self.max_step_lag_s, self.skipped_s, self.sensors.frames_dropped,
+                          self.sensors.stats() if self.sensors.enabled else None)
 
     # -- the loop ----------------------------------------------------------------------------
     def run(
@@ -227,12 +238,13 @@ class SimServer:
         v = self.vehicle
         src = self.mocap
         while True:
-            t_next = min(src.next_sample_t, target)
+            t_next = min(src.next_sample_t, self.sensors.next_event_t(), target)
             with self.lock:
                 if t_next > v.t + 0.5 * v.dt:
                     v.step_until(t_next)
                 if v.t >= src.next_sample_t - 1e-9:
                     src.sample()
+                self.sensors.tick(v.t)
             self._send_poses(v.t)
             self._send_truth()
             if t_next >= target - 1e-12:
@@ -244,15 +256,14 @@ class SimServer:
     def _sleep_until_next(self, tick: float, stop: threading.Event) -> None:
         assert self._wall0 is not None
         now_sim = time.monotonic() - self._wall0 + self._sim_offset
-        wake = min(self.vehicle.t + tick, self.mocap.next_arrival_t(), self.mocap.next_sample_t)
+        wake = min(self.vehicle.t + tick, self.mocap.next_arrival_t(), self.mocap.next_sample_t,
+                   self.sensors.next_event_t())
         wait = max(0.0, wake - now_sim)
         if wait > 0.0:
             stop.wait(min(wait, tick))
 
     def _truth(self):
-        d = self.vehicle.data
-        qa = self.vehicle._qadr
-        return self.vehicle.t, d.qpos[qa : qa + 3].copy(), d.qpos[qa + 3 : qa + 7].copy()
+        return self.vehicle.truth_pose()
 
     def _send_poses(self, t_now: float) -> None:
         poses = self.mocap.poses(t_now)
@@ -379,10 +390,15 @@ def main_serve(args: Sequence[str] | argparse.Namespace) -> int:
         print(f"Serving {sc.name}: connect cflib to {server.uri} "
               f"(mocap stream on udp {host}:{mport}, ground truth on udp "
               f"{host}:{server.truth_address[1]}); Ctrl-C stops.", flush=True)
+        for name, address in server.sensors.addresses().items():
+            print(f"  {name} stream: {address}", flush=True)
 
     stats = serve(sc, ns.host, ns.port, realtime=not getattr(ns, "fast", False),
                   duration_s=ns.duration, mocap_port=ns.mocap_port, seed=ns.seed, on_ready=ready,
                   truth_port=getattr(ns, "truth_port", None))
     print(f"served {stats.sim_time_s:.1f} s of sim time in {stats.wall_s:.1f} s; "
           f"{stats.mocap_sent} mocap samples sent", flush=True)
+    if stats.sensors is not None:
+        print(f"sensor frames published {stats.sensors.published}, {stats.frames_dropped} "
+              f"dropped (renderer behind), render ms {stats.sensors.render_ms}", flush=True)
     return 0

@@ -56,92 +56,130 @@ def snapshot(sc, out: Path, *, seed: int, kinect_mount: str = "table",
     ``corruption_kind`` (one of ``pal_corruption.KINDS``) forces that kind of corruption;
     None draws it with the configured weights.
     """
-    import cv2
-    import mujoco
+    shots = _Snapshot(sc, out, seed, kinect_mount, scale)
+    older, newer, pinhole = shots.pal_frame(yaw_rate_deg_s)
+    shots.corrupted(older, newer, corruption_kind)
+    shots.pinhole_vs_fisheye(pinhole)
+    shots.depth()
+    return shots.written
 
-    from nanoflie.assemble import build_world
-    from nanoflie.rng import RandomStreams
-    from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions, add_kinect
-    from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions, clean_options
-    from nanoflie.sim.sensors.pal_corruption import KINDS, CorruptionOptions
 
-    w = sc.world
-    start = (w.start_p[0], w.start_p[1], sc.mission.takeoff.height_m)  # hovering, not on the floor
-    hover = dataclasses.replace(w, start_p=start)
-    world = build_world(sc.vehicle, hover, lambda root: add_kinect(root, kinect_mount))
-    model, data = world.model, world.data
-    mujoco.mj_forward(model, data)
-    streams = RandomStreams.spawn(seed)  # the camera and Kinect streams of a flight
-    base = PalCameraOptions()
-    opts = dataclasses.replace(
-        base,
-        interference=dataclasses.replace(base.interference, regulator=sc.vehicle.regulator),
-        corruption=dataclasses.replace(base.corruption, enabled=False),
-    )
-    out.mkdir(parents=True, exist_ok=True)
-    qa = world.qpos_adr + 3
-    q0 = data.qpos[qa : qa + 4].copy()
-    thrust, vbat = 0.9, 3.9
-    written: list[Path] = []
+class _Snapshot:
+    """The hovering vehicle's world and the renders of one snapshot, in draw order."""
 
-    def save(name: str, image: np.ndarray) -> None:
-        if scale != 1.0:
-            size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+    THRUST, VBAT = 0.9, 3.9
+
+    def __init__(self, sc, out: Path, seed: int, kinect_mount: str, scale: float):
+        import mujoco
+
+        from nanoflie.assemble import build_world
+        from nanoflie.rng import RandomStreams
+        from nanoflie.sim.sensors.kinect import add_kinect
+        from nanoflie.sim.sensors.pal import PalCameraOptions
+
+        w = sc.world
+        start = (w.start_p[0], w.start_p[1], sc.mission.takeoff.height_m)  # hovering
+        hover = dataclasses.replace(w, start_p=start)
+        world = build_world(sc.vehicle, hover, lambda root: add_kinect(root, kinect_mount))
+        self.world, self.model, self.data = world, world.model, world.data
+        mujoco.mj_forward(self.model, self.data)
+        self.streams = RandomStreams.spawn(seed)  # the camera and Kinect streams of a flight
+        base = PalCameraOptions()
+        self.opts = dataclasses.replace(
+            base,
+            interference=dataclasses.replace(base.interference, regulator=sc.vehicle.regulator),
+            corruption=dataclasses.replace(base.corruption, enabled=False),
+        )
+        out.mkdir(parents=True, exist_ok=True)
+        self.out, self.scale = out, scale
+        self.qa = world.qpos_adr + 3
+        self.q0 = self.data.qpos[self.qa : self.qa + 4].copy()
+        self.written: list[Path] = []
+
+    def save(self, name: str, image: np.ndarray) -> None:
+        import cv2
+
+        if self.scale != 1.0:
+            h, w = image.shape[:2]
+            size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
             image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        path = out / name
+        path = self.out / name
         if not cv2.imwrite(str(path), image):
             raise OSError(f"cannot write {path}")
-        written.append(path)
+        self.written.append(path)
 
-    def at_yaw(angle_rad: float) -> None:
-        data.qpos[qa : qa + 4] = _yawed(q0, angle_rad)
-        mujoco.mj_forward(model, data)
+    def _at_yaw(self, angle_rad: float) -> None:
+        import mujoco
 
-    with PalCamera(model, "cf/pal", opts, streams.camera) as cam:
-        older_p, newer_p = opts.older_parity, 1 - opts.older_parity
-        at_yaw(0.0)
-        older = cam.render_field(data, older_p)
-        at_yaw(math.radians(yaw_rate_deg_s) * opts.field_dt)
-        newer = cam.render_field(data, newer_p)
-        frame = cam.compose(older.copy(), newer.copy(), t_capture=opts.field_dt,
-                            thrust_frac=thrust, vbat_v=vbat, seq=0)
-        if frame is None:  # only with drop_prob > 0
-            raise RuntimeError("the snapshot frame was dropped")
-        save("pal_frame.png", _bgr(frame.image))
-        save("pal_field_older.png", _bgr(older))
-        save("pal_field_newer.png", _bgr(newer))
-        pinhole = cam.render_pinhole(data)
-    weights = {}
-    if corruption_kind is not None:
-        weights = {f"weight_{kind}": float(kind == corruption_kind) for kind in KINDS}
-    forced = dataclasses.replace(
-        opts, corruption=CorruptionOptions(rate=1.0, rate_max=1.0, **weights))
-    with PalCamera(model, "cf/pal", forced, streams.camera) as cam:
-        bad = cam.compose(older.copy(), newer.copy(), t_capture=opts.field_dt,
-                          thrust_frac=thrust, vbat_v=vbat, seq=0)
-        assert bad is not None and bad.corrupt
-        save("pal_corrupted.png", _bgr(bad.image))
-    clean = clean_options(opts)
-    with PalCamera(model, "cf/pal", clean, streams.camera) as cam:
-        f0 = cam.render_field(data, 0)
-        f1 = cam.render_field(data, 1)
-        fish = cam.compose(f0, f1, t_capture=0.0, thrust_frac=0.0, vbat_v=vbat, seq=0)
-        assert fish is not None
-    h = fish.image.shape[0]
-    # the pinhole field has half the rows of the full view: stretch it back to 4:3-ish pixels
-    ph, pw = pinhole.shape[:2]
-    wide = cv2.resize(pinhole[..., ::-1], (round(pw * h / (2 * ph)), h),
-                      interpolation=cv2.INTER_AREA)
-    side = np.hstack([wide, np.full((h, 8, 3), 255, np.uint8), _bgr(fish.image, colour=True)])
-    save("pinhole_vs_fisheye.png", side)
-    rig = KinectRig(model, "kinect", KinectRigOptions(), streams.kinect)
-    try:
-        depth = rig.render(data).depth_m
-        k = rig.intrinsics
-        save("depth_colormap.png", depth_colormap(depth, k.min_range_m, k.max_range_m))
-    finally:
-        rig.close()
-    return written
+        self.data.qpos[self.qa : self.qa + 4] = _yawed(self.q0, angle_rad)
+        mujoco.mj_forward(self.model, self.data)
+
+    def _camera(self, opts):
+        from nanoflie.sim.sensors.pal import PalCamera
+
+        return PalCamera(self.model, "cf/pal", opts, self.streams.camera)
+
+    def pal_frame(self, yaw_rate_deg_s: float):
+        """The interlaced frame of a yawing vehicle, its two fields, and the pinhole view."""
+        opts, data = self.opts, self.data
+        with self._camera(opts) as cam:
+            older_p, newer_p = opts.older_parity, 1 - opts.older_parity
+            self._at_yaw(0.0)
+            older = cam.render_field(data, older_p)
+            self._at_yaw(math.radians(yaw_rate_deg_s) * opts.field_dt)
+            newer = cam.render_field(data, newer_p)
+            frame = cam.compose(older.copy(), newer.copy(), t_capture=opts.field_dt,
+                                thrust_frac=self.THRUST, vbat_v=self.VBAT, seq=0)
+            if frame is None:  # only with drop_prob > 0
+                raise RuntimeError("the snapshot frame was dropped")
+            self.save("pal_frame.png", _bgr(frame.image))
+            self.save("pal_field_older.png", _bgr(older))
+            self.save("pal_field_newer.png", _bgr(newer))
+            pinhole = cam.render_pinhole(data)
+        return older, newer, pinhole
+
+    def corrupted(self, older, newer, corruption_kind: str | None) -> None:
+        from nanoflie.sim.sensors.pal_corruption import KINDS, CorruptionOptions
+
+        weights = {}
+        if corruption_kind is not None:
+            weights = {f"weight_{kind}": float(kind == corruption_kind) for kind in KINDS}
+        forced = dataclasses.replace(
+            self.opts, corruption=CorruptionOptions(rate=1.0, rate_max=1.0, **weights))
+        with self._camera(forced) as cam:
+            bad = cam.compose(older.copy(), newer.copy(), t_capture=self.opts.field_dt,
+                              thrust_frac=self.THRUST, vbat_v=self.VBAT, seq=0)
+            assert bad is not None and bad.corrupt
+            self.save("pal_corrupted.png", _bgr(bad.image))
+
+    def pinhole_vs_fisheye(self, pinhole) -> None:
+        import cv2
+
+        from nanoflie.sim.sensors.pal import clean_options
+
+        with self._camera(clean_options(self.opts)) as cam:
+            f0 = cam.render_field(self.data, 0)
+            f1 = cam.render_field(self.data, 1)
+            fish = cam.compose(f0, f1, t_capture=0.0, thrust_frac=0.0, vbat_v=self.VBAT, seq=0)
+            assert fish is not None
+        h = fish.image.shape[0]
+        # the pinhole field has half the rows of the full view: stretch it back to 4:3-ish pixels
+        ph, pw = pinhole.shape[:2]
+        wide = cv2.resize(pinhole[..., ::-1], (round(pw * h / (2 * ph)), h),
+                          interpolation=cv2.INTER_AREA)
+        gap = np.full((h, 8, 3), 255, np.uint8)
+        self.save("pinhole_vs_fisheye.png", np.hstack([wide, gap, _bgr(fish.image, colour=True)]))
+
+    def depth(self) -> None:
+        from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions
+
+        rig = KinectRig(self.model, "kinect", KinectRigOptions(), self.streams.kinect)
+        try:
+            depth = rig.render(self.data).depth_m
+            k = rig.intrinsics
+            self.save("depth_colormap.png", depth_colormap(depth, k.min_range_m, k.max_range_m))
+        finally:
+            rig.close()
 
 
 def _bgr(image: np.ndarray, colour: bool = False) -> np.ndarray:

@@ -13,21 +13,57 @@ written as ``summary.json``, ``summary.csv`` and ``summary.md``.
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
-import itertools
 import json
-import math
 import os
 import time
-from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from nanoflie.config import bounded
 from nanoflie.errors import ScenarioError
+from nanoflie.sweep_exec import execute, ray_connect, run_cell
+from nanoflie.sweep_summary import (
+    TABLE_COLUMNS,
+    cell_is_stable,
+    flat_rows,
+    grid_points,
+    markdown_table,
+    reduce_cells,
+    row_texts,
+    short_name,
+    write_json,
+    write_summary,
+)
+
+__all__ = [
+    "CELL_SCHEMA",
+    "Cell",
+    "SweepResult",
+    "SweepSpec",
+    "TABLE_COLUMNS",
+    "add_arguments",
+    "build_cells",
+    "cell_is_stable",
+    "cell_key",
+    "execute",
+    "flat_rows",
+    "grid_points",
+    "load_sweep",
+    "markdown_table",
+    "override_text",
+    "ray_connect",
+    "reduce_cells",
+    "resolve_sweep_path",
+    "row_texts",
+    "run",
+    "run_cell",
+    "run_sweep",
+    "short_name",
+    "used_options",
+    "write_summary",
+]
 
 CELL_SCHEMA = 1
 
@@ -156,14 +192,6 @@ def cell_key(scenario: Any, seed: int, duration_s: float | None) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def grid_points(spec: SweepSpec) -> list[tuple[tuple[str, Any], ...]]:
-    keys = list(spec.axes)
-    return [
-        tuple(zip(keys, values, strict=True))
-        for values in itertools.product(*(spec.axes[k] for k in keys))
-    ]
-
-
 def build_cells(spec: SweepSpec) -> list[Cell]:
     """Every grid point x seed, each scenario resolved (and validated) up front."""
     from nanoflie.scenario import load_scenario
@@ -187,110 +215,7 @@ def build_cells(spec: SweepSpec) -> list[Cell]:
     return cells
 
 
-# ----------------------------------------------------------------------------- running
-
-
-def run_cell(scenario: Any, seed: int, duration_s: float | None) -> dict:
-    """Fly one cell and return its metrics (without the wall-clock real-time factor)."""
-    from nanoflie.flight import fly
-    from nanoflie.outputs import compute_metrics
-
-    t0 = time.perf_counter()
-    metrics = compute_metrics(fly(scenario, seed=seed, duration_s=duration_s))
-    metrics.pop("realtime_factor", None)
-    return {"metrics": metrics, "wall_s": time.perf_counter() - t0}
-
-
-def execute(
-    jobs: Sequence[tuple[Any, int, float | None]],
-    workers: int = 1,
-    ray_address: str | None = None,
-) -> Iterator[tuple[int, dict | BaseException]]:
-    """Run :func:`run_cell` on each ``(scenario, seed, duration_s)``; yield (index, result).
-
-    ``workers <= 1`` runs in this process; otherwise a spawn-context process pool. With
-    ``ray_address`` the jobs are Ray tasks instead. Results come in completion order; a
-    failed job yields its exception.
-    """
-    if ray_address is not None:
-        yield from _execute_ray(jobs, workers, ray_address)
-        return
-    if workers <= 1 or len(jobs) <= 1:
-        for i, job in enumerate(jobs):
-            try:
-                yield i, run_cell(*job)
-            except Exception as exc:  # reported per cell by the caller
-                yield i, exc
-        return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(run_cell, *job): i for i, job in enumerate(jobs)}
-        try:
-            for fut in as_completed(futures):
-                exc = fut.exception()
-                yield futures[fut], (exc if exc is not None else fut.result())
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-
-
-def _execute_ray(jobs, workers: int, address: str) -> Iterator[tuple[int, dict | BaseException]]:
-    ray, started = ray_connect(address, workers)
-    try:
-        remote = ray.remote(num_cpus=1)(run_cell)
-        refs = {remote.remote(*job): i for i, job in enumerate(jobs)}
-        pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                try:
-                    yield refs[ref], ray.get(ref)
-                except Exception as exc:
-                    yield refs[ref], exc
-    finally:
-        if started:
-            ray.shutdown()
-
-
-def ray_connect(address: str, cpus: int):
-    """Connect to Ray: ``local`` starts a local cluster with ``cpus`` CPUs; ``auto`` joins a
-    running cluster and starts a local one if there is none; anything else is an address.
-
-    Returns ``(ray, started)``; ``started`` says whether this call initialised Ray.
-    """
-    import logging
-
-    try:
-        import ray
-    except ModuleNotFoundError as exc:
-        raise ScenarioError("--ray needs Ray: pip install 'nanoflie[ray]'", key="--ray") from exc
-    if ray.is_initialized():
-        return ray, False
-    kw = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.ERROR}
-    if address == "local":
-        ray.init(num_cpus=max(1, cpus), **kw)
-    elif address == "auto":
-        try:
-            ray.init(address="auto", **kw)
-        except ConnectionError:
-            ray.init(num_cpus=max(1, cpus), **kw)
-    else:
-        ray.init(address=address, **kw)
-    return ray, True
-
-
 # ----------------------------------------------------------------------------- sweep
-
-
-def cell_is_stable(metrics: dict, unstable_rmse_cm: float) -> bool:
-    hover = metrics.get("hover")
-    if not metrics.get("stable") or not hover:
-        return False
-    xyz = hover["rmse_cm"]["xyz"]
-    return xyz is not None and xyz < unstable_rmse_cm
 
 
 def _load_cell(path: Path) -> dict | None:
@@ -301,12 +226,6 @@ def _load_cell(path: Path) -> dict | None:
     return rec if isinstance(rec, dict) and "metrics" in rec else None
 
 
-def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 @dataclass
 class SweepResult:
     spec: SweepSpec
@@ -315,6 +234,40 @@ class SweepResult:
     resumed: int
     failed: int
     out_dir: Path
+
+
+def _resumed_records(cells: list[Cell], cell_dir: Path, resume: bool) -> dict[int, dict]:
+    """The saved records of cells already flown, by cell index (none unless ``resume``)."""
+    records: dict[int, dict] = {}
+    for c in cells:
+        rec = _load_cell(cell_dir / f"{c.key}.json") if resume else None
+        if rec is not None:  # same resolved scenario and seed: label it with this grid
+            records[c.index] = rec | {"point": dict(c.point), "overrides": list(c.overrides)}
+    return records
+
+
+def _cell_record(c: Cell, result: dict) -> dict:
+    return {
+        "key": c.key,
+        "scenario": c.scenario.name,
+        "point": dict(c.point),
+        "seed": c.seed,
+        "overrides": list(c.overrides),
+        "duration_s": c.duration_s,
+        "metrics": result["metrics"],
+        "wall_s": round(result["wall_s"], 3),
+    }
+
+
+def _done_text(spec: SweepSpec, c: Cell, result: dict, elapsed_s: float) -> str:
+    m = result["metrics"]
+    xyz = (m.get("hover") or {}).get("rmse_cm", {}).get("xyz")
+    state = "stable" if cell_is_stable(m, spec.unstable_rmse_cm) else "UNSTABLE"
+    return (
+        f"{_point_text(c.point)} seed {c.seed}: "
+        f"xyz RMSE {_fmt(xyz)} cm, {state} ({result['wall_s']:.1f} s; "
+        f"{elapsed_s:.0f} s elapsed)"
+    )
 
 
 def run_sweep(
@@ -332,11 +285,7 @@ def run_sweep(
     cells = build_cells(spec)
     cell_dir = out_dir / "cells"
     cell_dir.mkdir(parents=True, exist_ok=True)
-    records: dict[int, dict] = {}
-    for c in cells:
-        rec = _load_cell(cell_dir / f"{c.key}.json") if resume else None
-        if rec is not None:  # same resolved scenario and seed: label it with this grid
-            records[c.index] = rec | {"point": dict(c.point), "overrides": list(c.overrides)}
+    records = _resumed_records(cells, cell_dir, resume)
     resumed = len(records)
     todo = [c for c in cells if c.index not in records]
     if echo is not None:
@@ -355,27 +304,11 @@ def run_sweep(
             if echo is not None:
                 echo(f"[{n}/{len(todo)}] {_point_text(c.point)} seed {c.seed}: FAILED {result!r}")
             continue
-        rec = {
-            "key": c.key,
-            "scenario": c.scenario.name,
-            "point": dict(c.point),
-            "seed": c.seed,
-            "overrides": list(c.overrides),
-            "duration_s": c.duration_s,
-            "metrics": result["metrics"],
-            "wall_s": round(result["wall_s"], 3),
-        }
-        _write_json(cell_dir / f"{c.key}.json", rec)
+        rec = _cell_record(c, result)
+        write_json(cell_dir / f"{c.key}.json", rec)
         records[c.index] = rec
         if echo is not None:
-            m = result["metrics"]
-            xyz = (m.get("hover") or {}).get("rmse_cm", {}).get("xyz")
-            state = "stable" if cell_is_stable(m, spec.unstable_rmse_cm) else "UNSTABLE"
-            echo(
-                f"[{n}/{len(todo)}] {_point_text(c.point)} seed {c.seed}: "
-                f"xyz RMSE {_fmt(xyz)} cm, {state} ({result['wall_s']:.1f} s; "
-                f"{time.perf_counter() - t0:.0f} s elapsed)"
-            )
+            echo(f"[{n}/{len(todo)}] " + _done_text(spec, c, result, time.perf_counter() - t0))
     done = [records[c.index] for c in cells if c.index in records]
     rows = reduce_cells(spec, done)
     result = SweepResult(spec, done, rows, resumed, failed, out_dir)
@@ -387,132 +320,8 @@ def _point_text(point) -> str:
     return " ".join(f"{short_name(k)}={v}" for k, v in point) or "(base)"
 
 
-def short_name(key: str) -> str:
-    return key.rsplit(".", 1)[-1]
-
-
 def _fmt(v: float | None, nd: int = 1) -> str:
     return "-" if v is None else f"{v:.{nd}f}"
-
-
-def _stats(values: list[float]) -> dict:
-    vals = [v for v in values if v is not None and math.isfinite(v)]
-    if not vals:
-        return {"mean": None, "std": None}
-    n = len(vals)
-    mean = sum(vals) / n
-    std = math.sqrt(sum((v - mean) ** 2 for v in vals) / (n - 1)) if n > 1 else 0.0
-    return {"mean": round(mean, 4), "std": round(std, 4)}
-
-
-def reduce_cells(spec: SweepSpec, records: list[dict]) -> list[dict]:
-    """One row per grid point (grid order): seeds flown, stable fraction, hover RMSE stats."""
-    rows = []
-    for point in grid_points(spec):
-        pd = dict(point)
-        group = [r for r in records if r["point"] == pd]
-        hovers = [r["metrics"].get("hover") for r in group]
-        rmse = {
-            ax: _stats([h["rmse_cm"][ax] for h in hovers if h]) for ax in ("x", "y", "z", "xyz")
-        }
-        stable = [cell_is_stable(r["metrics"], spec.unstable_rmse_cm) for r in group]
-        rows.append(
-            {
-                "point": pd,
-                "n": len(group),
-                "stable_fraction": round(sum(stable) / len(group), 4) if group else None,
-                "rmse_cm": rmse,
-                "max_xyz_cm": _stats([h["max_cm"]["xyz"] for h in hovers if h]),
-                "failures": sorted(
-                    {r["metrics"]["failure"] for r in group if r["metrics"].get("failure")}
-                ),
-            }
-        )
-    return rows
-
-
-TABLE_COLUMNS = (  # RMSE and max in cm, means over seeds
-    ("n", "seeds"),
-    ("stable_fraction", "stable"),
-    ("rmse_xyz_mean", "RMSE xyz"),
-    ("rmse_xyz_std", "std"),
-    ("rmse_x_mean", "RMSE x"),
-    ("rmse_y_mean", "RMSE y"),
-    ("rmse_z_mean", "RMSE z"),
-    ("max_xyz_mean", "max xyz"),
-)
-
-
-def flat_rows(spec: SweepSpec, rows: list[dict]) -> list[dict]:
-    """Rows as flat records: one column per axis, then :data:`TABLE_COLUMNS`."""
-    out = []
-    for r in rows:
-        flat = {k: r["point"][k] for k in spec.axes}
-        flat["n"] = r["n"]
-        flat["stable_fraction"] = r["stable_fraction"]
-        flat["rmse_xyz_mean"] = r["rmse_cm"]["xyz"]["mean"]
-        flat["rmse_xyz_std"] = r["rmse_cm"]["xyz"]["std"]
-        for ax in ("x", "y", "z"):
-            flat[f"rmse_{ax}_mean"] = r["rmse_cm"][ax]["mean"]
-        flat["max_xyz_mean"] = r["max_xyz_cm"]["mean"]
-        out.append(flat)
-    return out
-
-
-def _cell_text(v: Any) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.2f}" if abs(v) >= 0.01 or v == 0 else f"{v:g}"
-    return str(v)
-
-
-def row_texts(spec: SweepSpec, flat: dict) -> list[str]:
-    """A flat row as text: axis values as written in the sweep file, metrics to 2 decimals."""
-    return [str(flat[k]) for k in spec.axes] + [_cell_text(flat[k]) for k, _ in TABLE_COLUMNS]
-
-
-def markdown_table(spec: SweepSpec, rows: list[dict]) -> str:
-    heads = [short_name(k) for k in spec.axes] + [h for _, h in TABLE_COLUMNS]
-    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
-    for flat in flat_rows(spec, rows):
-        lines.append("| " + " | ".join(row_texts(spec, flat)) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def write_summary(result: SweepResult) -> dict[str, Path]:
-    spec, out = result.spec, result.out_dir
-    from nanoflie.config import to_dict
-
-    summary = {
-        "sweep": to_dict(spec),
-        "axes": list(spec.axes),
-        "rows": result.rows,
-        "cells": [
-            {k: r[k] for k in ("key", "point", "seed")}
-            | {
-                "stable": cell_is_stable(r["metrics"], spec.unstable_rmse_cm),
-                "hover": r["metrics"].get("hover"),
-                "failure": r["metrics"].get("failure"),
-            }
-            for r in result.cells
-        ],
-    }
-    paths = {"json": out / "summary.json", "csv": out / "summary.csv", "md": out / "summary.md"}
-    _write_json(paths["json"], summary)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(spec.axes) + [k for k, _ in TABLE_COLUMNS])
-    w.writeheader()
-    for flat in flat_rows(spec, result.rows):
-        w.writerow({k: ("" if v is None else v) for k, v in flat.items()})
-    paths["csv"].write_text(buf.getvalue())
-    title = f"# {spec.name}: {spec.scenario}, seeds {list(spec.seeds)}\n\n"
-    note = (
-        f"\nstable: fraction of seeds that stayed in control with a 3-D hover RMSE under "
-        f"{spec.unstable_rmse_cm:g} cm; std is the sample std over seeds.\n"
-    )
-    paths["md"].write_text(title + markdown_table(spec, result.rows) + note)
-    return paths
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from nanoflie.errors import NanoflieError, ScenarioError
+from nanoflie.geometry.rotation import slerp
 
 __all__ = [
     "Trajectory",
@@ -303,24 +304,6 @@ def associate(a: Trajectory, b: Trajectory, max_dt: float = 0.01) -> tuple[np.nd
     i_short = np.nonzero(ok)[0]
     i_long = np.where(take_hi, hi, hi - 1)[ok]
     return (i_long, i_short) if swap else (i_short, i_long)
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions (rows), shortest arc, ``u`` in [0, 1]."""
-    q0 = np.atleast_2d(np.asarray(q0, dtype=float))
-    q1 = np.atleast_2d(np.asarray(q1, dtype=float))
-    u = np.asarray(u, dtype=float).reshape(-1, 1)
-    dot = np.sum(q0 * q1, axis=1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)
-    dot = np.abs(dot).clip(max=1.0)
-    theta = np.arccos(dot)
-    sin_t = np.sin(theta)
-    small = sin_t < 1e-9
-    safe = np.where(small, 1.0, sin_t)
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
-    w1 = np.where(small, u, np.sin(u * theta) / safe)
-    q = w0 * q0 + w1 * q1
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def interpolate(traj: Trajectory, t: np.ndarray | float) -> Trajectory:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nanoflie.config import bounded
+from nanoflie.geometry.rotation import yaw_from_quat
 from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 from nanoflie.pid import PidGains, PidState, pid_step, wrap_deg
 
@@ -43,11 +44,6 @@ class ThesisPidOptions:
     thrust_range_pwm: float = bounded(6000.0, 0.0, 65535.0, "threshold on |thrust - hover|")
     d_cutoff_hz: float = bounded(1.0, 0.0, 1000.0, "low-pass on the D term; 0 = off")
     max_dt_s: float = bounded(0.5, 0.001, 10.0, "a larger pose gap resets the D terms")
-
-
-def yaw_of(q_wxyz: np.ndarray) -> float:
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 class ThesisPositionController:
@@ -91,7 +87,7 @@ class ThesisPositionController:
         else:
             fresh = False
         self._t_prev = pose.t
-        yaw = yaw_of(pose.q_WtoB_wxyz)
+        yaw = yaw_from_quat(pose.q_WtoB_wxyz)
         e = np.asarray(goal.p_BinW, dtype=float) - pose.p_BinW
         c, s = math.cos(yaw), math.sin(yaw)
         ex = c * e[0] + s * e[1]

@@ -28,10 +28,9 @@ import numpy as np
 import scipy.linalg
 
 from nanoflie.config import bounded
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 from nanoflie.pid import wrap_deg
-
-G = 9.80665
 
 
 @dataclass(frozen=True)
@@ -176,8 +175,8 @@ class PredictivePositionController:
         ax = c * u[0] + s * u[1]
         ay = -s * u[0] + c * u[1]
         lim = o.max_angle_deg
-        pitch = max(-lim, min(lim, math.degrees(math.atan(ax / G))))
-        roll = max(-lim, min(lim, -math.degrees(math.atan(ay / G))))
+        pitch = max(-lim, min(lim, math.degrees(math.atan(ax / GRAVITY_M_S2))))
+        roll = max(-lim, min(lim, -math.degrees(math.atan(ay / GRAVITY_M_S2))))
         thrust = o.hover_thrust_pwm + o.pwm_per_m_s2 * u[2]
         thrust = max(o.thrust_min_pwm, min(o.thrust_max_pwm, thrust))
         eyaw = wrap_deg(math.degrees(goal.yaw_rad - yaw))

@@ -19,15 +19,15 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
+from nanoflie.assemble import build_world
+from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.envs.options import EnvOptions, RandomizationOptions, StartOptions
+from nanoflie.geometry.rotation import quat_from_rpy
 from nanoflie.messages import Setpoint
 from nanoflie.rng import RandomStreams
 from nanoflie.sim.crazyflie import SimCrazyflie
 from nanoflie.sim.power import pwm_for_thrust
-from nanoflie.sim.world import World, WorldOptions
-
-G = 9.80665
-RAD = 180.0 / math.pi
+from nanoflie.sim.world import WorldOptions
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,19 +48,6 @@ class EpisodeParams:
     mocap_lag_s: float
     mocap_noise_m: float
     battery_soc: float
-
-
-def quat_from_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """ZYX Euler angles (rad, FLU: +pitch nose down) to a w, x, y, z quaternion."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 def sample_start(
@@ -112,12 +99,7 @@ class VehicleFactory:
     def __init__(self, options: EnvOptions):
         self.options = options
         vo = options.vehicle
-        tau = vo.motors.time_constant_s if vo.motors.lag else None
-        self.world = World(
-            vo.model,
-            WorldOptions(room=options.room, physics_dt=options.physics_dt),
-            motor_time_constant_s=tau,
-        )
+        self.world = build_world(vo, WorldOptions(room=options.room, physics_dt=options.physics_dt))
         m = self.world.model
         root = self.world.vehicle_body
         self._bodies = [b for b in range(m.nbody) if b != 0 and int(m.body_rootid[b]) == root]
@@ -156,11 +138,9 @@ class VehicleFactory:
             battery=replace(vo.battery, initial_soc=params.battery_soc),
         )
         veh = SimCrazyflie(w, vo, streams)
-        hover_n = w.vehicle_mass * G / 4.0
-        if m.na and veh._act_slice is not None:
-            d.act[veh._act_slice] = hover_n
-        d.ctrl[veh._ctrl_slice] = hover_n
-        veh.calibrator.bias = tuple(b * RAD for b in veh.imu.gyro_bias)
+        hover_n = w.vehicle_mass * GRAVITY_M_S2 / 4.0
+        veh.set_rotor_thrust(hover_n)
+        veh.calibrator.bias = tuple(b * DEG_PER_RAD for b in veh.imu.gyro_bias)
         veh.fusion.reset(start.q_WtoB_wxyz)
         veh.euler = veh.fusion.euler_rpy_deg()
         veh.controller.reset(veh.euler[2])

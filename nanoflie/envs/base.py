@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.error import ResetNeeded
 
+from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.envs import actions as act
 from nanoflie.envs.airborne import (
     StartState,
@@ -37,9 +38,6 @@ from nanoflie.envs.options import (
     load_env_options,
 )
 from nanoflie.envs.tasks import GoalState, Task, crash_reason, shaped_reward
-
-D2R = math.pi / 180.0
-G = 9.80665
 
 
 class FlightEnv(gym.Env):
@@ -108,7 +106,7 @@ class FlightEnv(gym.Env):
         if not o.keep_telemetry:
             # The env reads the vehicle's state directly; unread telemetry would only pile up
             # in the downlink queue. The radio load (and so the latency) stays as configured.
-            veh._telemetry_due = {}
+            veh.stop_telemetry()
         self.vehicle = veh
         self.params = params
         self._hover_pwm = hover_pwm
@@ -122,10 +120,8 @@ class FlightEnv(gym.Env):
             self._pose = IdealPose(veh)
         self._k = 0
         self._goal = self.task.goal(0.0)
-        self._d = veh.data
-        self._qa, self._va = veh._qadr, veh._vadr
         self._bounds = self._factory.world.bounds_lo, self._factory.world.bounds_hi
-        p = self._d.qpos[self._qa : self._qa + 3].tolist()
+        p = veh.truth().p_BinW.tolist()
         return self._observe(), self._info(None, p)
 
     def step(self, action):
@@ -141,21 +137,20 @@ class FlightEnv(gym.Env):
         elif level == "rates":
             veh.send_setpoint(act.rate_packet_from_action(t, a, lim))
         else:
-            veh.controller.set_from_action(a, lim)
+            veh.hold_motors(act.pwm_from_action(a, lim))
         self._k += 1
         t_end = self._k * self.control_dt
         self._pose.advance(t_end)
-        t = veh.t
-        d, qa, va = self._d, self._qa, self._va
-        p = d.qpos[qa : qa + 3].tolist()
-        q = d.qpos[qa + 3 : qa + 7].tolist()
+        s = veh.truth()
+        t = s.t
+        p, q = s.p_BinW.tolist(), s.q_WtoB_wxyz.tolist()
         lo, hi = self._bounds
-        crash = crash_reason(p, q, d.ncon, lo, hi, self.task.crash_options)
+        crash = crash_reason(p, q, veh.data.ncon, lo, hi, self.task.crash_options)
         bonus = self.task.update(t, p, self.control_dt)
         goal = self.task.goal(t)
         self._goal = goal
         reward = shaped_reward(
-            p, d.qvel[va : va + 3].tolist(), d.qvel[va + 3 : va + 6].tolist(), goal, a,
+            p, s.v_BinW.tolist(), s.omega_B.tolist(), goal, a,
             self.task.reward_options,
         ) + bonus
         terminated = crash is not None
@@ -185,15 +180,12 @@ class FlightEnv(gym.Env):
 
     # -- internals ---------------------------------------------------------------------------
     def _setup_actuation(self, veh, hover_pwm: float) -> None:
+        """The level's command mode; hover to start: held motors, or a primed commander."""
+        veh.set_command_mode(act.COMMAND_MODE[self.action_level])
         if self.action_level == "motors":
-            adapter = act.MotorCommandAdapter(veh.controller)
-            adapter.pwm = (int(hover_pwm),) * 4
-            veh.controller = adapter
-            veh.commander = act.ArmedCommander()
-            return
-        if self.action_level == "rates":
-            veh.controller = act.RateCommandAdapter(veh.controller)
-        prime_commander(veh, hover_pwm)
+            veh.hold_motors((int(hover_pwm),) * 4)
+        else:
+            prime_commander(veh, hover_pwm)
 
     @property
     def goal(self) -> GoalState:
@@ -219,9 +211,9 @@ class FlightEnv(gym.Env):
         gp, gv = goal.p_BinW, goal.v_BinW
         vals = self._pose.pose()
         vals += [
-            g[0] * D2R, g[1] * D2R, g[2] * D2R,
-            a[0] * G, a[1] * G, a[2] * G,
-            r * D2R, -p * D2R, y * D2R,
+            g[0] * RAD_PER_DEG, g[1] * RAD_PER_DEG, g[2] * RAD_PER_DEG,
+            a[0] * GRAVITY_M_S2, a[1] * GRAVITY_M_S2, a[2] * GRAVITY_M_S2,
+            r * RAD_PER_DEG, -p * RAD_PER_DEG, y * RAD_PER_DEG,
             gp[0], gp[1], gp[2], gv[0], gv[1], gv[2], goal.yaw_rad,
         ]
         obs = np.array(vals, dtype=np.float32)

@@ -27,7 +27,7 @@ outside are clipped). Its meaning depends on ``action_level`` (limits from
   attitude and rate PIDs.
 - ``rates``: body rates (B: x forward, y left, z up) and collective thrust over the same
   radio and commander; the attitude PID is bypassed and the rates go straight into the
-  firmware's rate PID (``nanoflie.envs.actions.RateCommandAdapter``).
+  firmware's rate PID (the vehicle's ``rates`` command mode).
 - ``motors``: PWM 0..65535 per motor (M1 front right, M2 rear right, M3 rear left, M4
   front left), applied at the next 500 Hz tick; radio, commander and PIDs are bypassed.
 

@@ -19,11 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.sim.mocap import MocapOptions, MocapSource
 
-G = 9.80665
 GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)  # MPU-6050 at +/-2000 deg/s
-ACC_FULL_SCALE_M_S2 = 16.0 * G  # MPU-6050 at +/-16 g
+ACC_FULL_SCALE_M_S2 = 16.0 * GRAVITY_M_S2  # MPU-6050 at +/-16 g
 POS_BOUND_M = 20.0
 VEL_BOUND_M_S = 20.0
 
@@ -81,21 +81,14 @@ class IdealPose:
 
     def __init__(self, vehicle):
         self._v = vehicle
-        self._d = vehicle.data
-        self._qa = vehicle._qadr
-        self._va = vehicle._vadr
 
     def advance(self, t_end: float) -> None:
         self._v.step_until(t_end)
 
     def pose(self) -> list[float]:
         """p_BinW, v_BinW, q_WtoB_wxyz as ten floats."""
-        qa, va = self._qa, self._va
-        d = self._d
-        qpos = d.qpos
-        p = qpos[qa : qa + 3].tolist()
-        q = qpos[qa + 3 : qa + 7].tolist()
-        return p + d.qvel[va : va + 3].tolist() + q
+        s = self._v.truth()
+        return s.p_BinW.tolist() + s.v_BinW.tolist() + s.q_WtoB_wxyz.tolist()
 
 
 class MocapPose:
@@ -105,16 +98,12 @@ class MocapPose:
 
     def __init__(self, vehicle, options: MocapOptions, rng: np.random.Generator):
         self._v = vehicle
-        d, qa, va = vehicle.data, vehicle._qadr, vehicle._vadr
-
-        def truth() -> tuple[float, np.ndarray, np.ndarray]:
-            return vehicle.t, d.qpos[qa : qa + 3].copy(), d.qpos[qa + 3 : qa + 7].copy()
-
-        self.source = MocapSource(options, rng, truth)
+        self.source = MocapSource(options, rng, vehicle.truth_pose)
         # Primed with the initial state: the mocap was streaming before the episode began.
-        self._p = d.qpos[qa : qa + 3].tolist()
-        self._q = d.qpos[qa + 3 : qa + 7].tolist()
-        self._vel = d.qvel[va : va + 3].tolist()
+        s = vehicle.truth()
+        self._p = s.p_BinW.tolist()
+        self._q = s.q_WtoB_wxyz.tolist()
+        self._vel = s.v_BinW.tolist()
         self._t: float | None = None
 
     def advance(self, t_end: float) -> None:

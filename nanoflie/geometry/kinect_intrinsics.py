@@ -15,7 +15,7 @@ import numpy as np
 
 @dataclass(frozen=True, slots=True)
 class KinectIntrinsics:
-    """Kinect v1 IR (depth) camera, pinhole model (FACTS.md: 640x480, f 575.8, c 314.5/235.5)."""
+    """Kinect v1 IR (depth) camera, pinhole (docs/facts.md "Kinect v1": 640x480, f 575.8)."""
 
     width: int = 640
     height: int = 480

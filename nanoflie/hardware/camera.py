@@ -8,11 +8,19 @@ t_receive - input_lag_s``, where the input lag is the digitiser chain's measured
 
 A live device drops the oldest queued frame when the consumer falls behind (the newest
 frame is what the estimator wants); a file is read without drops, as fast as it is consumed.
+
+A URL (``http://...``, e.g. the ``nanoflie serve`` video stream of
+:mod:`nanoflie.hardware.streams`) is opened through FFmpeg with ``open_timeout_s`` as its open
+and read timeouts and ``ffmpeg_options`` (by default a 32-byte format probe: FFmpeg otherwise
+reads 5 MB, a dozen frames, before it opens, and hands them over late). A read that fails (a
+corrupt frame, a stall past the timeout) is counted in ``failed_reads`` and skipped; after
+``reconnect_after`` failures in a row, or the end of the stream, the URL is opened again.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import threading
 import time
@@ -28,6 +36,9 @@ from nanoflie.messages import CameraFrame
 
 logger = logging.getLogger(__name__)
 
+FFMPEG_OPTIONS_ENV = "OPENCV_FFMPEG_CAPTURE_OPTIONS"
+_ENV_LOCK = threading.Lock()  # the variable is process-wide: set it only around one open
+
 
 @dataclass(frozen=True)
 class VideoCaptureOptions:
@@ -40,6 +51,13 @@ class VideoCaptureOptions:
     fourcc: str = ""  # e.g. "YUYV" or "MJPG" for a V4L2 device; empty keeps the default
     queue_size: int = bounded(4, 1, 10000, "frames buffered between reader and consumer")
     open_timeout_s: float = bounded(5.0, 0.1, 60.0)
+    reconnect_after: int = bounded(3, 1, 1000, "a URL: failed reads in a row before reopening")
+    # a URL: OPENCV_FFMPEG_CAPTURE_OPTIONS for the open, unless that variable is set already
+    ffmpeg_options: str = "probesize;32|analyzeduration;0"
+
+
+def _is_url(target: str | int) -> bool:
+    return isinstance(target, str) and "://" in target
 
 
 def _open_target(device_or_url: str | int) -> tuple[str | int, bool]:
@@ -69,7 +87,9 @@ class VideoCaptureSource:
         self.source = device_or_url
         self._clock = clock
         target, self.is_file = _open_target(device_or_url)
-        cap = cv2.VideoCapture(target)
+        self._target = target
+        self.is_url = _is_url(target)
+        cap = self._open()
         if not cap.isOpened():
             raise FrameError(
                 f"cannot open video source {device_or_url!r}: check the device path "
@@ -84,9 +104,33 @@ class VideoCaptureSource:
         self.exhausted = False
         self.read_count = 0
         self.dropped = 0
+        self.failed_reads = 0  # reads that returned no frame (corrupt, stalled, reconnecting)
+        self.reconnects = 0
+
+    def _open(self):
+        cv2 = self._cv2
+        if not self.is_url:
+            return cv2.VideoCapture(self._target)
+        ms = int(self.options.open_timeout_s * 1000)
+        params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms]
+        with _ENV_LOCK:
+            own = FFMPEG_OPTIONS_ENV not in os.environ and bool(self.options.ffmpeg_options)
+            if own:
+                os.environ[FFMPEG_OPTIONS_ENV] = self.options.ffmpeg_options
+            try:
+                return cv2.VideoCapture(self._target, cv2.CAP_FFMPEG, params)
+            finally:
+                if own:
+                    del os.environ[FFMPEG_OPTIONS_ENV]
 
     def _configure(self, cap) -> None:
         cv2, o = self._cv2, self.options
+        if self.is_url:  # a stream has its own size and rate
+            got = (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            if got != (o.width, o.height):
+                logger.warning("video stream %r is %dx%d, expected %dx%d", self.source,
+                               int(got[0]), int(got[1]), o.width, o.height)
+            return
         if o.fourcc:
             cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*o.fourcc))
         cap.set(cv2.CAP_PROP_FRAME_WIDTH, o.width)
@@ -112,7 +156,10 @@ class VideoCaptureSource:
         except queue.Empty:
             pass
         if self._thread is not None:
-            self._thread.join(2.0)
+            self._thread.join(2.0 + (self.options.open_timeout_s if self.is_url else 0.0))
+            if self._thread.is_alive():  # stuck in a read: releasing under it would crash
+                logger.warning("video reader for %r did not stop; leaving it", self.source)
+                return
             self._thread = None
         self._cap.release()
 
@@ -155,22 +202,43 @@ class VideoCaptureSource:
 
     # -- the reader ------------------------------------------------------------------------
     def _run(self) -> None:
-        cap, o = self._cap, self.options
+        o = self.options
         seq = 0
+        failures = 0
         while not self._stop.is_set():
-            ok, image = cap.read()
+            ok, image = self._cap.read()
             t_receive = self._clock()
             if not ok:
                 if self.is_file:
                     self._put(None)
                     return
-                time.sleep(0.005)
+                self.failed_reads += 1
+                failures += 1
+                if self.is_url and failures >= o.reconnect_after:
+                    self._reconnect()
+                    failures = 0
+                else:
+                    time.sleep(0.005)
                 continue
+            failures = 0
             image = self._to_output(image)
             frame = CameraFrame(t_receive - o.input_lag_s, t_receive, image, o.interlaced, seq)
             seq += 1
             self.read_count += 1
             self._put(frame)
+
+    def _reconnect(self) -> None:
+        """Reopen a URL (the stream ended or stalled); waits a little between attempts."""
+        self._cap.release()
+        while not self._stop.is_set():
+            cap = self._open()
+            if cap.isOpened():
+                self._cap = cap
+                self.reconnects += 1
+                return
+            cap.release()
+            self._stop.wait(0.2)
+        self._cap = self._cv2.VideoCapture()  # closed: close() releases it
 
     def _to_output(self, image: np.ndarray) -> np.ndarray:
         if self.options.grayscale and image.ndim == 3:

@@ -39,14 +39,15 @@ from typing import Any, TypeVar
 import numpy as np
 
 from nanoflie.config import bounded
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.errors import LinkError
+from nanoflie.geometry.rotation import quat_from_rpy
 from nanoflie.hardware._optional import require
 from nanoflie.hardware.clocksync import ClockEstimate, ClockSync, ClockSyncOptions
 from nanoflie.messages import Attitude, Baro, Battery, ImuSample, Setpoint
 
 logger = logging.getLogger(__name__)
 
-G = 9.80665
 PING_MARK = 0x4E  # first byte of our echo pings; cflib's own latency pings use 0x00
 LOG_PACKET_OVERHEAD_B = 5  # CRTP header, block id, 24-bit stamp
 FLOAT_B = 4
@@ -130,18 +131,9 @@ def check_link_budget(options: CflibOptions) -> float:
 def quat_from_logged_euler(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
     """q_WtoB (w, x, y, z) from ``stabilizer.roll/pitch/yaw`` (ZYX; the logged pitch is
     legacy-inverted, +nose up, so the right-handed pitch is its negative)."""
-    r = math.radians(roll_deg) / 2.0
-    p = -math.radians(pitch_deg) / 2.0
-    y = math.radians(yaw_deg) / 2.0
-    cr, sr = math.cos(r), math.sin(r)
-    cp, sp = math.cos(p), math.sin(p)
-    cy, sy = math.cos(y), math.sin(y)
-    return np.array([
-        cy * cp * cr + sy * sp * sr,
-        cy * cp * sr - sy * sp * cr,
-        cy * sp * cr + sy * cp * sr,
-        sy * cp * cr - cy * sp * sr,
-    ])
+    return np.array(
+        quat_from_rpy(math.radians(roll_deg), -math.radians(pitch_deg), math.radians(yaw_deg))
+    )
 
 
 class CflibVehicle:
@@ -366,7 +358,7 @@ class CflibVehicle:
     def _on_imu(self, stamp_ms: int, d: dict) -> None:
         t = self._host_time(stamp_ms)
         gyro = np.radians([float(d[k]) for k in IMU_VARS[:3]])
-        acc = np.array([float(d[k]) for k in IMU_VARS[3:]]) * G
+        acc = np.array([float(d[k]) for k in IMU_VARS[3:]]) * GRAVITY_M_S2
         self._put("imu", ImuSample(t, gyro, acc))
 
     def _on_battery(self, stamp_ms: int, d: dict) -> None:

@@ -27,7 +27,6 @@ same machine and as good as NTP between two machines. ``stamp="lag"`` dates it
 from __future__ import annotations
 
 import logging
-import math
 import queue
 import socket
 import struct
@@ -41,7 +40,9 @@ import numpy as np
 
 from nanoflie.config import bounded
 from nanoflie.errors import LinkError
+from nanoflie.geometry.rotation import R_to_quat
 from nanoflie.hardware._optional import require
+from nanoflie.hardware.streams import PORT_OFFSETS
 from nanoflie.messages import PoseEstimate
 
 logger = logging.getLogger(__name__)
@@ -49,7 +50,7 @@ logger = logging.getLogger(__name__)
 WIRE_MAGIC = b"NFMC"
 WIRE_FORMAT = "<4sIdd3d4d"
 WIRE_SIZE = struct.calcsize(WIRE_FORMAT)
-MOCAP_PORT_OFFSET = 100
+MOCAP_PORT_OFFSET = PORT_OFFSETS["mocap"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -218,27 +219,6 @@ class QualisysOptions:
     queue_size: int = bounded(10000, 1, 10_000_000)
 
 
-def rotation_matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """A unit quaternion (w, x, y, z, w >= 0) from a rotation matrix (Shepperd's method)."""
-    R = np.asarray(R, dtype=float).reshape(3, 3)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    qa = np.array(q)
-    qa /= np.linalg.norm(qa)
-    return -qa if qa[0] < 0 else qa
-
-
 def qtm_body_to_pose(position_mm, matrix_col_major, t: float, t_receive: float) -> PoseEstimate:
     """A QTM 6DOF body (position in mm, 3x3 rotation column-major) as a PoseEstimate.
 
@@ -248,7 +228,7 @@ def qtm_body_to_pose(position_mm, matrix_col_major, t: float, t_receive: float) 
     R = np.asarray([float(v) for v in matrix_col_major]).reshape(3, 3).T
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(R))):
         return PoseEstimate(t, p, np.array([1.0, 0.0, 0.0, 0.0]), "qualisys", False, t_receive)
-    return PoseEstimate(t, p, rotation_matrix_to_quat_wxyz(R), "qualisys", True, t_receive)
+    return PoseEstimate(t, p, R_to_quat(R), "qualisys", True, t_receive)
 
 
 class QualisysSource:

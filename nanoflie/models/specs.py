@@ -1,6 +1,6 @@
 """Frozen specifications of the vehicles (mass, inertia, geometry), one per vehicle.
 
-Sources (see ``shared/FACTS.md``):
+Sources (see ``docs/facts.md``, "Vehicle models"):
 
 - ``crazyflie1_camera``: the thesis system. Crazyflie 1 (18.46 g, 85 mm motor-to-motor, 6x15 mm
   motors, 45 mm propellers, thesis sec. 3.2) with the 6.32 g PAL camera payload (camera, 5 V

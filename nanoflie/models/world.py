@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from dm_control import mjcf
 
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.models.rooms import build_room, room_spec
 from nanoflie.models.specs import vehicle_spec
 from nanoflie.models.vehicle import build_vehicle
@@ -32,7 +33,7 @@ VEHICLE_MODEL = "cf"
 class WorldOptions:
     """Physics and rendering options of the world."""
 
-    gravity_m_s2: float = 9.81
+    gravity_m_s2: float = GRAVITY_M_S2
     offscreen_px: tuple[int, int] = (1600, 1200)
     chase_offset_m: tuple[float, float, float] = (-0.45, -0.25, 0.22)
     """Chase camera position relative to the vehicle (world axes; it follows the vehicle)."""

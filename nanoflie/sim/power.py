@@ -1,7 +1,8 @@
 """Rotor thrust from PWM and battery voltage, first-order motor lag, and the battery.
 
 Thrust curve: the per-motor static thrust as a cubic in the motor voltage
-v = vbat * PWM / 65535 (Bitcraze's legacy-prop fit, shared/FACTS.md), times ``thrust_scale``.
+v = vbat * PWM / 65535 (Bitcraze's legacy-prop fit, docs/facts.md "Thrust, motors and battery"),
+times ``thrust_scale``.
 The thesis vehicle (CF1, 7 mm motors, 25.5 g with the camera) hovers at about 90 % throttle
 with the payload and 95 % with the camera powered (fig. 7.2): ``thrust_scale`` is fixed so that
 the default ``crazyflie1_camera`` reproduces that (docs/calibration.md).

@@ -21,6 +21,14 @@ class WorldOptions:
     contact_gate: bool = True  # skip collision detection while nothing is within reach
 
 
+def _set_motor_lag(mjcf_root, time_constant_s: float) -> None:
+    """First-order motor lag as MuJoCo actuator dynamics (exact integration, no Python cost)."""
+    for act in mjcf_root.find_all("actuator"):
+        if act.name and act.name.startswith("thrust"):
+            act.dyntype = "filterexact"
+            act.dynprm = [time_constant_s]
+
+
 class World:
     """Owns ``model`` and ``data`` and names the vehicle's parts by index."""
 
@@ -44,17 +52,18 @@ class World:
             )
         self.mjcf_root = mjcf_root
         if motor_time_constant_s is not None:
-            # First-order motor lag as MuJoCo actuator dynamics (exact integration, no Python cost).
-            for act in mjcf_root.find_all("actuator"):
-                if act.name and act.name.startswith("thrust"):
-                    act.dyntype = "filterexact"
-                    act.dynprm = [motor_time_constant_s]
+            _set_motor_lag(mjcf_root, motor_time_constant_s)
         xml = mjcf_root.to_xml_string()
         self.model = mujoco.MjModel.from_xml_string(xml, mjcf_root.get_assets())
         self.model.opt.timestep = options.physics_dt
         self.data = mujoco.MjData(self.model)
+        self._index_vehicle(models.vehicle_body_name())
+        self._measure_rotors()
+        self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
+
+    def _index_vehicle(self, body_name: str) -> None:
+        """The vehicle's body, force body, joint addresses, actuators, IMU sensors and mass."""
         m = self.model
-        body_name = models.vehicle_body_name()
         self.vehicle_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body_name)
         if self.vehicle_body < 0:
             raise RuntimeError(f"vehicle body {body_name!r} not found in the compiled world")
@@ -74,6 +83,10 @@ class World:
         self.gyro_adr = int(m.sensor_adr[gyro])
         self.acc_adr = int(m.sensor_adr[acc])
         self.vehicle_mass = float(m.body_subtreemass[self.vehicle_body])
+
+    def _measure_rotors(self) -> None:
+        """The rotor plane's height offsets, from the spawn pose (runs ``mj_forward``)."""
+        m = self.model
         rotor_site = self._id(mujoco.mjtObj.mjOBJ_SITE, "cf/rotor1")
         mujoco.mj_forward(m, self.data)
         self.rotor_height_offset = float(
@@ -85,7 +98,6 @@ class World:
         self.rotor_arm_m = float(
             self.data.site_xpos[rotor_site][2] - self.data.xipos[self.vehicle_force_body][2]
         )
-        self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
 
     @staticmethod
     def _in_subtree(m: mujoco.MjModel, body: int, root: int) -> bool:

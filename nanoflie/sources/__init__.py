@@ -18,19 +18,19 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from nanoflie.messages import PoseEstimate, Setpoint
 from nanoflie.rng import RandomStreams
-from nanoflie.sim.mocap import MocapOptions, MocapSource
 
 if TYPE_CHECKING:
     from nanoflie.scenario import Scenario
     from nanoflie.sim.crazyflie import SimCrazyflie
     from nanoflie.sim.world import World
+    from nanoflie.sources.streams import SourceStreams
 
 TruthFn = Callable[[], tuple[float, np.ndarray, np.ndarray]]
 
@@ -110,38 +110,49 @@ class FlightObserver:
 
 
 class MocapFlightSource:
-    """Motion capture (or the ideal state, with ``ideal=True``) as a flight source."""
+    """The poses of the mocap stream as a flight source (``ideal=True``: the true pose).
 
-    def __init__(self, ctx: FlightContext, ideal: bool = False):
-        opts = ctx.scenario.pose_source.mocap
-        if ideal:
-            opts = replace(MocapOptions(), lag_s=0.0, noise_std_m=0.0, noise_yaw_deg=0.0)
+    ``streams.mocap`` yields :class:`PoseEstimate` messages; without ``streams`` it is the
+    simulated motion capture of ``pose_source.mocap`` (ideal: exact and unlagged, at 100 Hz).
+    """
+
+    def __init__(
+        self, ctx: FlightContext, streams: SourceStreams | None = None, ideal: bool = False
+    ) -> None:
+        from nanoflie.sources.streams import require_stream, sim_streams
+
         self.name = "truth" if ideal else "mocap"
-        self._mocap = MocapSource(opts, ctx.rngs.pose, ctx.truth)
+        if streams is None:
+            streams = sim_streams(ctx, self.name)
+        self._stream = require_stream(streams, "mocap", self.name, "the poses it hands on")
 
     def next_event_t(self) -> float:
-        return min(self._mocap.next_sample_t, self._mocap.next_arrival_t())
+        return self._stream.next_event_t()
 
     def advance(self, t: float) -> list[PoseEstimate]:
-        if t >= self._mocap.next_sample_t - 1e-9:
-            self._mocap.sample()
-        return self._mocap.poses(t)
+        return self._stream.poll(t)  # type: ignore[return-value]
 
     def feed_telemetry(self, messages: list[object]) -> None:
         pass
 
     def diagnostics(self) -> dict[str, Any]:
-        return {"dropped_samples": self._mocap.dropped, "occluded_samples": self._mocap.occluded}
+        s = self._stream
+        return {
+            "dropped_samples": getattr(s, "dropped", None),
+            "occluded_samples": getattr(s, "occluded", None),
+        }
 
     def close(self) -> None:
-        pass
+        self._stream.close()
 
 
-def _truth_source(ctx: FlightContext) -> MocapFlightSource:
-    return MocapFlightSource(ctx, ideal=True)
+def _truth_source(ctx: FlightContext, streams: SourceStreams | None = None) -> MocapFlightSource:
+    return MocapFlightSource(ctx, streams, ideal=True)
 
 
-# kind -> "module:factory"; factories take a FlightContext and return a FlightSource.
+# kind -> "module:factory"; a factory takes ``(ctx: FlightContext, streams: SourceStreams | None
+# = None)`` and returns a FlightSource; ``None`` builds the simulated streams from ctx.world
+# (nanoflie.sources.streams.sim_streams), a hardware flight passes its own.
 SOURCES: dict[str, str] = {
     "mocap": "nanoflie.sources:MocapFlightSource",
     "truth": "nanoflie.sources:_truth_source",

@@ -7,12 +7,13 @@ frame and hands the controller the pose named by ``control``. Defaults follow th
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from nanoflie.config import bounded
 from nanoflie.errors import ScenarioError
 from nanoflie.estimation.kinect.tracker import KinectTrackerOptions
+from nanoflie.geometry.kinect_intrinsics import KinectIntrinsics
 from nanoflie.sim.sensors.kinect import KinectNoiseOptions
 
 Mode = Literal["raw", "filtered", "both"]
@@ -104,3 +105,20 @@ class KinectSourceOptions:
     @property
     def downscale(self) -> int:
         return 640 // self.resolution[0]
+
+
+def scaled_intrinsics(opts: KinectSourceOptions) -> KinectIntrinsics:
+    """Kinect v1 intrinsics at the rendered resolution (pixel centres kept consistent)."""
+    base = opts.noise.intrinsics
+    s = opts.downscale
+    if s == 1:
+        return base
+    return replace(
+        base,
+        width=base.width // s,
+        height=base.height // s,
+        fx=base.fx / s,
+        fy=base.fy / s,
+        cx=(base.cx + 0.5) / s - 0.5,
+        cy=(base.cy + 0.5) / s - 0.5,
+    )

@@ -59,41 +59,40 @@ def _attitudes(ds):
     return t, q
 
 
-def run(args: argparse.Namespace) -> int:
-    import cv2
-    import numpy as np
-
-    from nanoflie.dataset import load_euroc
+def _scale_method(args: argparse.Namespace, ds) -> str:
+    """The ``--scale`` choice with ``auto`` resolved: baro when the dataset has baro0/."""
     from nanoflie.errors import ScenarioError
-    from nanoflie.estimation.vislam.alignment import ScaleOptions
-    from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
-    from nanoflie.geometry.camera_models import FovCamera
-    from nanoflie.geometry.camera_yaml import load_camera_yaml
-    from nanoflie.messages import Attitude, Baro, CameraFrame
-    from nanoflie.metrics import ate, scale_error_pct, to_jsonable
-    from nanoflie.trajectory import Trajectory, write_tum
 
-    ds = load_euroc(args.dataset)
-    if ds.cam0 is None or len(ds.cam0) == 0:
-        raise ScenarioError("the dataset has no cam0 frames", file=str(ds.root))
-    camera = load_camera_yaml(args.camera) if args.camera else ds.camera()
-    interlaced = isinstance(camera, FovCamera)
     method = args.scale
     if method == "auto":
         method = "baro" if ds.baro is not None else "scene_depth"
     if method == "baro" and ds.baro is None:
         raise ScenarioError("--scale baro needs baro0/ in the dataset", key="--scale")
+    return method
+
+
+def _slam_options(ds, method: str):
+    """SlamOptions for this dataset: the scale method and cam0's extrinsics when it has them."""
+    import dataclasses
+
+    import numpy as np
+
+    from nanoflie.estimation.vislam.alignment import ScaleOptions
+    from nanoflie.estimation.vislam.manager import SlamOptions
+
     base = SlamOptions()
     changes: dict = {"scale": ScaleOptions(method=method), "use_frame_capture_time": True}
     if ds.cam0_T_BS is not None:
         T = np.asarray(ds.cam0_T_BS, float)
         changes["R_CtoB"] = tuple(tuple(float(x) for x in row) for row in T[:3, :3])
         changes["p_CinB"] = tuple(float(x) for x in T[:3, 3])
-    import dataclasses
+    return dataclasses.replace(base, **changes)
 
-    opts = dataclasses.replace(base, **changes)
-    slam = VisualInertialSlam(camera, opts, np.random.default_rng(args.seed))
-    t_att, q_att = _attitudes(ds)
+
+def _baro_stream(ds) -> list:
+    """``(t, Baro, is_reference)`` of baro0 and baro_ref0, in time order."""
+    from nanoflie.messages import Baro
+
     baro = [] if ds.baro is None else [
         (t, Baro(t, p, c, a), False) for t, p, c, a in zip(
             ds.baro.t, ds.baro.pressure_pa, ds.baro.temperature_c, ds.baro.asl_m, strict=True)]
@@ -102,34 +101,46 @@ def run(args: argparse.Namespace) -> int:
         baro += [(t, Baro(t, p, c, a), True) for t, p, c, a in zip(
             b.t, b.pressure_pa, b.temperature_c, b.asl_m, strict=True)]
         baro.sort(key=lambda x: x[0])
-    frames = ds.cam0.frames
-    if args.max_frames:
-        frames = frames[: args.max_frames]
+    return baro
+
+
+def _feed_frames(slam, ds, frames, interlaced: bool) -> list:
+    """Feed the attitudes, baro readings and frames in time order; the poses the SLAM gave."""
+    import cv2
+
+    from nanoflie.errors import ScenarioError
+    from nanoflie.messages import Attitude, CameraFrame
+
+    t_att, q_att = _attitudes(ds)
+    baro = _baro_stream(ds)
     poses = []
     ia = ib = 0
-    try:
-        for n, (stamp, path) in enumerate(frames):
-            t = stamp * 1e-9
-            while ia < len(t_att) and t_att[ia] <= t + 0.05:
-                slam.feed_attitude(Attitude(float(t_att[ia]), q_att[ia], 0.0, 0.0, 0.0))
-                ia += 1
-            while ib < len(baro) and baro[ib][0] <= t:
-                slam.feed_baro(baro[ib][1], reference=baro[ib][2])
-                ib += 1
-            image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if image is None:
-                raise ScenarioError("cannot read the image", file=str(path))
-            poses.extend(slam.feed_frame(CameraFrame(t, t, image, interlaced, n)))
-            if n % 100 == 0:
-                print(f"\rslam: frame {n + 1}/{len(frames)}, {len(poses)} poses, "
-                      f"{slam.state}", end="", file=sys.stderr, flush=True)
-        print(file=sys.stderr)
-    finally:
-        slam.close()
-    out = Path(args.out) if args.out else Path("runs") / f"slam-{Path(args.dataset).name}"
-    out.mkdir(parents=True, exist_ok=True)
-    metrics: dict = {"dataset": str(ds.root), "frames": len(frames), "poses": len(poses),
-                     "scale_method": method, "slam": slam.summary()}
+    for n, (stamp, path) in enumerate(frames):
+        t = stamp * 1e-9
+        while ia < len(t_att) and t_att[ia] <= t + 0.05:
+            slam.feed_attitude(Attitude(float(t_att[ia]), q_att[ia], 0.0, 0.0, 0.0))
+            ia += 1
+        while ib < len(baro) and baro[ib][0] <= t:
+            slam.feed_baro(baro[ib][1], reference=baro[ib][2])
+            ib += 1
+        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if image is None:
+            raise ScenarioError("cannot read the image", file=str(path))
+        poses.extend(slam.feed_frame(CameraFrame(t, t, image, interlaced, n)))
+        if n % 100 == 0:
+            print(f"\rslam: frame {n + 1}/{len(frames)}, {len(poses)} poses, "
+                  f"{slam.state}", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    return poses
+
+
+def _write_results(out: Path, ds, poses: list, metrics: dict) -> dict:
+    """Write estimate.tum, ground_truth.tum and the ATE into ``metrics`` (returned)."""
+    import numpy as np
+
+    from nanoflie.metrics import ate, scale_error_pct, to_jsonable
+    from nanoflie.trajectory import Trajectory, write_tum
+
     if poses:
         est = Trajectory(np.array([p.t for p in poses]), np.array([p.p_BinW for p in poses]),
                          np.array([p.q_WtoB_wxyz for p in poses]))
@@ -141,6 +152,38 @@ def run(args: argparse.Namespace) -> int:
                 metrics[f"ate_{align}"] = ate(gt, est, align=align, max_dt=0.01)
             metrics["scale_error_pct"] = scale_error_pct(metrics["ate_sim3"]["scale"])
     (out / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2) + "\n")
+    return metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from nanoflie.dataset import load_euroc
+    from nanoflie.errors import ScenarioError
+    from nanoflie.estimation.vislam.manager import VisualInertialSlam
+    from nanoflie.geometry.camera_models import FovCamera
+    from nanoflie.geometry.camera_yaml import load_camera_yaml
+
+    ds = load_euroc(args.dataset)
+    if ds.cam0 is None or len(ds.cam0) == 0:
+        raise ScenarioError("the dataset has no cam0 frames", file=str(ds.root))
+    camera = load_camera_yaml(args.camera) if args.camera else ds.camera()
+    interlaced = isinstance(camera, FovCamera)
+    method = _scale_method(args, ds)
+    opts = _slam_options(ds, method)
+    slam = VisualInertialSlam(camera, opts, np.random.default_rng(args.seed))
+    frames = ds.cam0.frames
+    if args.max_frames:
+        frames = frames[: args.max_frames]
+    try:
+        poses = _feed_frames(slam, ds, frames, interlaced)
+    finally:
+        slam.close()
+    out = Path(args.out) if args.out else Path("runs") / f"slam-{Path(args.dataset).name}"
+    out.mkdir(parents=True, exist_ok=True)
+    metrics: dict = {"dataset": str(ds.root), "frames": len(frames), "poses": len(poses),
+                     "scale_method": method, "slam": slam.summary()}
+    metrics = _write_results(out, ds, poses, metrics)
     se3 = metrics.get("ate_se3", {}).get("rmse_cm")
     sim3 = metrics.get("ate_sim3", {}).get("rmse_cm")
     print(f"{len(poses)} poses from {len(frames)} frames; ATE SE(3) {se3} cm, Sim(3) {sim3} cm; "

@@ -23,6 +23,7 @@ cflib_crtp = pytest.importorskip("cflib.crtp")
 from cflib.crazyflie import Crazyflie  # noqa: E402
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
 
+from nanoflie.constants import GRAVITY_M_S2  # noqa: E402
 from nanoflie.errors import LinkError, ScenarioError  # noqa: E402
 from nanoflie.hardware.crazyflie import CflibOptions, CflibVehicle  # noqa: E402
 from nanoflie.hardware.mocap import UdpMocapSource  # noqa: E402
@@ -204,7 +205,7 @@ def test_cflib_vehicle_telemetry_and_link_loss(tmp_path, record_property):
     assert np.all(np.diff([m.t for m in att]) > 0)
     assert time.monotonic() - att[-1].t < 0.1  # host-clock stamps, not firmware uptime
     imu = [m for m in msgs if isinstance(m, ImuSample)]
-    assert np.linalg.norm(imu[-1].acc_B_m_s2) == pytest.approx(9.81, abs=0.5)  # at rest
+    assert np.linalg.norm(imu[-1].acc_B_m_s2) == pytest.approx(GRAVITY_M_S2, abs=0.5)  # at rest
     bat = [m for m in msgs if isinstance(m, Battery)][-1]
     assert bat.vbat_v == pytest.approx(server.vehicle.battery.vbat, abs=0.05)
     est = vehicle.clock_estimate()

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from nanoflie.cli import main
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.dataset import load_euroc
 from nanoflie.flight import fly
 from nanoflie.geometry.camera_models import FovCamera
@@ -76,7 +77,7 @@ def test_imu_is_at_the_firmware_rate_and_reads_gravity_at_rest(recorded) -> None
     assert set(np.diff(imu.t_ns)) == {round(1e9 / rate)}
     assert len(imu.t_ns) == pytest.approx(DURATION * rate, abs=2)
     rest = imu.t < 0.4
-    assert np.allclose(imu.acc_B_m_s2[rest].mean(axis=0), [0.0, 0.0, 9.81], atol=0.3)
+    assert np.allclose(imu.acc_B_m_s2[rest].mean(axis=0), [0.0, 0.0, GRAVITY_M_S2], atol=0.3)
     # before calibration the gyro reads the zero-rate offset the ground truth holds; the
     # firmware removes it at about 0.5 s, after which the ground-truth bias is the residual
     gt = ds.groundtruth

@@ -68,7 +68,7 @@ def test_hypsometric_altitude_round_trips_and_matches_eq_6_8() -> None:
     p_mmhg = p_pa / 133.322368
     assert float(altitude_asl_m(p_pa)) == pytest.approx(
         44330.76923 * (1 - (p_mmhg / 760.0) ** 0.190263), rel=1e-6)
-    # FACTS.md: about 12 Pa per metre near sea level
+    # docs/facts.md "Barometer": about 12 Pa per metre near sea level
     assert float(pressure_at_asl_pa(0.0) - pressure_at_asl_pa(1.0)) == pytest.approx(12.0, abs=0.3)
 
 

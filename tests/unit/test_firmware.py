@@ -138,7 +138,7 @@ def test_compiled_tick_equals_the_python_objects_bit_for_bit(firmware):
     from nanoflie.messages import Setpoint
 
     a, b = _vehicle(firmware, 4), _vehicle(firmware, 4)
-    b._firmware_tick = lambda k, t: b._firmware_tick_python(k, t, k % b._att_div == 0)
+    b.firmware.compiled = False  # every tick through the Python objects
     rng = np.random.default_rng(1)
     for v in (a, b):
         v.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))

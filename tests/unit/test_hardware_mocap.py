@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from nanoflie.geometry.rotation import R_to_quat
 from nanoflie.hardware.crazyflie import (
     CflibOptions,
     check_link_budget,
@@ -23,7 +24,6 @@ from nanoflie.hardware.mocap import (
     decode_sample,
     encode_sample,
     qtm_body_to_pose,
-    rotation_matrix_to_quat_wxyz,
 )
 from nanoflie.sim.firmware.mahony import MahonyFilter, MahonyOptions
 
@@ -67,7 +67,7 @@ def test_malformed_datagrams_are_refused():
 @given(st.integers(0, 2**31))
 def test_matrix_to_quat_round_trip(seed):
     q = random_quat(seed)
-    assert np.allclose(rotation_matrix_to_quat_wxyz(quat_to_matrix(q)), q, atol=1e-9)
+    assert np.allclose(R_to_quat(quat_to_matrix(q)), q, atol=1e-9)
 
 
 def test_qtm_body_in_mm_column_major_and_nan_is_invalid():

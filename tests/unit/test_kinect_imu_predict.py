@@ -7,9 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from nanoflie.config import from_dict
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.errors import ScenarioError
 from nanoflie.estimation.kinect import KINECT_V1, KinectTracker, KinectTrackerOptions
-from nanoflie.estimation.vislam.predict import GRAVITY_M_S2
 from nanoflie.messages import Attitude, DepthFrame, ImuSample
 from nanoflie.sim.sensors.kinect import apply_kinect_noise
 

@@ -49,12 +49,7 @@ def _ctx_source(sc, world):
 
     rngs = spawn_rngs(0)
     v = SimCrazyflie(world, sc.vehicle, rngs)
-    qa = v._qadr
-
-    def truth():
-        return v.t, v.data.qpos[qa : qa + 3].copy(), v.data.qpos[qa + 3 : qa + 7].copy()
-
-    return KinectFlightSource(FlightContext(sc, world, v, rngs, truth))
+    return KinectFlightSource(FlightContext(sc, world, v, rngs, v.truth_pose))
 
 
 def test_track_interpolates_and_holds() -> None:

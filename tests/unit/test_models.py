@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from dm_control import mjcf
 
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.models import (
     ROOMS,
     VEHICLES,
@@ -44,7 +45,7 @@ def _name(m: mujoco.MjModel, obj: mujoco.mjtObj, i: int) -> str:
     return mujoco.mj_id2name(m, obj, i)
 
 
-def _R_WtoB(d: mujoco.MjData, body: int) -> np.ndarray:
+def _R_BtoW(d: mujoco.MjData, body: int) -> np.ndarray:
     return d.xmat[body].reshape(3, 3)
 
 
@@ -71,7 +72,7 @@ def test_world_compiles_both_ways_with_required_names(vehicle, room):
     for cam in ("cf/pal", "chase", "overview"):
         m.camera(cam)
     assert m.opt.timestep == pytest.approx(0.002)
-    assert m.opt.gravity[2] == pytest.approx(-9.81)
+    assert m.opt.gravity[2] == pytest.approx(-GRAVITY_M_S2, rel=1e-12)
     assert m.vis.quality.shadowsize == 0
     assert (m.vis.global_.offwidth, m.vis.global_.offheight) == (1600, 1200)
     assert m.nlight >= 2 and not m.light_castshadow.any()
@@ -101,16 +102,16 @@ def test_rotor_sites_follow_the_firmware_x_numbering(vehicle, yaw):
     mujoco.mj_forward(m, d)
     spec = vehicle_spec(vehicle)
     body = m.body(vehicle_body_name()).id
-    R = _R_WtoB(d, body)
+    R_BtoW = _R_BtoW(d, body)
     signs = {1: (1, -1), 2: (-1, -1), 3: (-1, 1), 4: (1, 1)}  # M1 front-right ... M4 front-left
     for i, (sx, sy) in signs.items():
-        p_RinB = R.T @ (d.site_xpos[m.site(f"cf/rotor{i}").id] - d.xpos[body])
+        p_RinB = R_BtoW.T @ (d.site_xpos[m.site(f"cf/rotor{i}").id] - d.xpos[body])
         assert np.sign(p_RinB[:2]).tolist() == [sx, sy]
         assert np.hypot(*p_RinB[:2]) == pytest.approx(spec.arm_m, abs=1e-9)
         assert abs(abs(p_RinB[0]) - abs(p_RinB[1])) < 1e-9  # 45 deg
         assert p_RinB[2] == pytest.approx(spec.rotor_z_m)
     np.testing.assert_allclose(d.site_xpos[m.site("cf/imu").id], d.xpos[body], atol=1e-12)
-    assert R[:, 0] == pytest.approx([np.cos(yaw), np.sin(yaw), 0.0], abs=1e-9)
+    assert R_BtoW[:, 0] == pytest.approx([np.cos(yaw), np.sin(yaw), 0.0], abs=1e-9)
     np.testing.assert_allclose(d.xpos[body], [0.5, -0.3, vehicle_rest_height(vehicle)], atol=1e-12)
 
 
@@ -138,7 +139,7 @@ def test_pal_camera_looks_along_body_x(vehicle):
     mujoco.mj_forward(m, d)
     cam = m.camera("cf/pal").id
     R_CtoW = d.cam_xmat[cam].reshape(3, 3)  # columns: camera x (right), y (up), z (backwards)
-    R_BtoW = _R_WtoB(d, m.body(vehicle_body_name()).id)
+    R_BtoW = _R_BtoW(d, m.body(vehicle_body_name()).id)
     np.testing.assert_allclose(-R_CtoW[:, 2], R_BtoW[:, 0], atol=1e-9)  # optical axis = +X_B
     np.testing.assert_allclose(R_CtoW[:, 0], -R_BtoW[:, 1], atol=1e-9)  # image right = -Y_B
     np.testing.assert_allclose(R_CtoW[:, 1], R_BtoW[:, 2], atol=1e-9)  # image up = +Z_B
@@ -185,7 +186,7 @@ def test_dropped_vehicle_comes_to_rest_upright(vehicle):
     for _ in range(int(2.0 / m.opt.timestep)):
         mujoco.mj_step(m, d)
     assert d.xpos[body][2] == pytest.approx(vehicle_rest_height(vehicle), abs=5e-4)
-    assert _R_WtoB(d, body)[2, 2] > np.cos(np.deg2rad(2.0))
+    assert _R_BtoW(d, body)[2, 2] > np.cos(np.deg2rad(2.0))
     assert np.abs(d.qvel).max() < 1e-3
     assert np.hypot(*(d.xpos[body][:2] - [0.2, 0.1])) < 0.02
 
@@ -195,17 +196,17 @@ def test_quarter_weight_per_rotor_hovers(vehicle):
     m = _model(vehicle, "mocap_lab", (0.0, 0.0, 1.0))
     d = mujoco.MjData(m)
     spec = vehicle_spec(vehicle)
-    d.ctrl[:] = spec.mass_kg * 9.81 / 4.0
+    d.ctrl[:] = spec.mass_kg * GRAVITY_M_S2 / 4.0
     for _ in range(200):
         mujoco.mj_step(m, d)
     body = m.body(vehicle_body_name()).id
     assert np.abs(d.qacc[:6]).max() < 1e-6
     assert d.xpos[body][2] == pytest.approx(1.0 + spec.rest_height_m, abs=1e-6)
     acc = d.sensordata[m.sensor_adr[m.sensor("cf/accel").id]:][:3]
-    np.testing.assert_allclose(acc, [0.0, 0.0, 9.81], atol=1e-6)  # specific force, body axes
+    np.testing.assert_allclose(acc, [0.0, 0.0, GRAVITY_M_S2], atol=1e-6)  # specific force, B
     d.ctrl[:] *= 1.2
     mujoco.mj_forward(m, d)
-    assert d.qacc[2] == pytest.approx(0.2 * 9.81, rel=1e-6)
+    assert d.qacc[2] == pytest.approx(0.2 * GRAVITY_M_S2, rel=1e-6)
 
 
 def test_chase_camera_follows_the_vehicle():

@@ -32,11 +32,13 @@ from typing import Literal
 import numpy as np
 
 from nanoflie.config import bounded, to_dict
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.errors import FrameError, ScenarioError
 from nanoflie.estimation.kinect.background import BackgroundModel, BackgroundOptions
 from nanoflie.estimation.kinect.detector import DetectionResult, Detector, DetectorOptions
 from nanoflie.estimation.kinect.filter import FilterOptions, PositionFilter
-from nanoflie.estimation.vislam.predict import GRAVITY_M_S2, PosePredictor, quat_to_R
+from nanoflie.estimation.vislam.predict import PosePredictor
+from nanoflie.geometry.rotation import quat_mul, quat_to_R, slerp
 from nanoflie.messages import Attitude, DepthFrame, ImuSample, PoseEstimate
 
 log = logging.getLogger(__name__)
@@ -77,34 +79,6 @@ class KinectTrackerOptions:
     @property
     def T_KtoW_matrix(self) -> np.ndarray:
         return np.asarray(self.T_KtoW, float).reshape(4, 4)
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of w, x, y, z quaternions."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
-def quat_slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions, s in [0, 1], shortest path."""
-    q0 = np.asarray(q0, float)
-    q1 = np.asarray(q1, float)
-    dot = float(q0 @ q1)
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:
-        q = q0 + s * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = np.arccos(dot)
-    return (np.sin((1 - s) * theta) * q0 + np.sin(s * theta) * q1) / np.sin(theta)
 
 
 class KinectTracker:
@@ -169,7 +143,7 @@ class KinectTracker:
             q = self._attitudes[-1][1]
         else:
             (t0, q0), (t1, q1) = self._attitudes[i - 1], self._attitudes[i]
-            q = quat_slerp(q0, q1, (t - t0) / (t1 - t0) if t1 > t0 else 1.0)
+            q = slerp(q0, q1, (t - t0) / (t1 - t0) if t1 > t0 else 1.0)[0]
         q = quat_mul(self._q_yaw, q)
         return q / np.linalg.norm(q)
 

@@ -23,7 +23,7 @@ from typing import Literal
 import numpy as np
 
 from nanoflie.config import bounded
-from nanoflie.trajectory import slerp
+from nanoflie.geometry.rotation import slerp
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from nanoflie.config import bounded
 from nanoflie.estimation.vislam.alignment import (
@@ -54,6 +53,7 @@ from nanoflie.estimation.vislam.tracker import (
     track,
 )
 from nanoflie.geometry.camera_models import Camera
+from nanoflie.geometry.rotation import R_to_quat, quat_to_R, yaw_from_R
 from nanoflie.messages import Attitude, Baro, CameraFrame, ImuSample, PoseEstimate
 
 # camera C (x right, y down, z forward) on a forward-looking body B (x forward, y left, z up)
@@ -99,21 +99,6 @@ class FrameStats:
 def _stats(a: np.ndarray) -> dict:
     return {"p50": float(np.median(a)), "p95": float(np.percentile(a, 95)),
             "max": float(a.max())}
-
-
-def quat_to_R(q_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = q_wxyz
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
-
-
-def R_to_quat(R: np.ndarray) -> np.ndarray:
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    q = np.array([w, x, y, z])
-    return q if q[0] >= 0 else -q
-
-
-def yaw_of(R: np.ndarray) -> float:
-    return math.atan2(R[1, 0], R[0, 0])
 
 
 def Rz(yaw: float) -> np.ndarray:
@@ -331,7 +316,7 @@ class VisualInertialSlam:
         p_B0inS = c0 - R_BtoS0 @ self.p_CinB
         yaw = 0.0
         if o.anchor_yaw_deg is not None:
-            yaw = math.radians(o.anchor_yaw_deg) - yaw_of(R_BtoS0)
+            yaw = math.radians(o.anchor_yaw_deg) - yaw_from_R(R_BtoS0)
         self._R_StoW = Rz(yaw)
         p_anchor = np.zeros(3) if o.anchor_p_BinW is None else np.asarray(o.anchor_p_BinW, float)
         self._p_offset = p_anchor - self._R_StoW @ p_B0inS

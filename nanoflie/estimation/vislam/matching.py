@@ -1,6 +1,6 @@
 """Descriptor matching: Hamming distance, Lowe ratio, mutual check, IMU-predictive gating.
 
-Gating (thesis sec. 6.6, FACTS.md: it cuts matching work by over 90 %): a query carries a
+Gating (thesis sec. 6.6, docs/facts.md "VI-SLAM": it cuts matching by over 90 %): a query has a
 predicted bearing (from the rotation prior and, for landmarks, the predicted position); only
 candidates within ``window_deg`` of it are ever compared. The pairs inside the windows are
 found with a k-d tree on the unit bearings, and Hamming distances are computed for those pairs

@@ -24,19 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-GRAVITY_M_S2 = 9.81
-
-
-def quat_to_R(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+from nanoflie.constants import GRAVITY_M_S2
 
 
 class AccelBuffer:

@@ -21,6 +21,7 @@ import numpy as np
 
 from nanoflie.config import bounded
 from nanoflie.estimation.vislam import geometry as geo
+from nanoflie.estimation.vislam.refine import refine_pose, refine_relative_pose
 
 # (indices (H, s) into the candidate set) -> (models (M, ...), inlier masks (M, N), costs (M,))
 ScoreFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -182,6 +183,74 @@ def _score_translations(
     return t, masks, costs
 
 
+def _parallax_setup(
+    b0: np.ndarray, b1: np.ndarray, R: np.ndarray, sin_min: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rotated bearings r1, epipolar normals, their norms, and which pairs carry parallax."""
+    r1 = b1 @ R.T
+    n = geo.cross(b0, r1)
+    norms = np.linalg.norm(n, axis=1)
+    informative = (norms >= sin_min) & (np.sum(b0 * r1, axis=1) > -1.0 + 1e-9)
+    return r1, n, norms, informative
+
+
+def _refit_translation(
+    b0: np.ndarray,
+    b1: np.ndarray,
+    r1: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    mask: np.ndarray,
+    informative: np.ndarray,
+    threshold: float,
+    refine: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Local optimisation: re-fit t to the inliers by SVD and re-select, up to 4 times (or, with
+    ``refine`` off, only re-select at ``threshold``)."""
+    for _ in range(4 if refine else 0):
+        t_ref = geo.relative_translation_2pt(b0[mask & informative], b1[mask & informative], R)
+        if t_ref is None:
+            break
+        t_new, m_new, _ = _score_translations(b0, r1, t_ref[None], threshold, informative)
+        if np.count_nonzero(m_new[0] & informative) < np.count_nonzero(mask & informative) // 2:
+            break
+        done = np.array_equal(m_new[0], mask)
+        t, mask = t_new[0], m_new[0]
+        if done:
+            break
+    if not refine:
+        t_new, m_new, _ = _score_translations(b0, r1, t[None], threshold, informative)
+        t, mask = t_new[0], m_new[0]
+    return t, mask
+
+
+def _refine_rotation(
+    b0: np.ndarray,
+    b1: np.ndarray,
+    r1: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    mask: np.ndarray,
+    informative: np.ndarray,
+    threshold: float,
+    loose: float,
+    sin_min: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """LM on R and t over the loose inliers; kept when it explains at least as many pairs.
+
+    Returns ``(R, t, mask, informative)``, the inputs when the refinement is not kept.
+    """
+    sel = _widened_mask(b0, r1, t, loose, informative)
+    huber = math.acos(max(1.0 - threshold, -1.0))
+    ref = refine_relative_pose(b0[sel], b1[sel], R, t, huber=huber)
+    if ref is not None:
+        r1_n, _, _, inf_n = _parallax_setup(b0, b1, ref.R_C1toC0, sin_min)
+        t_n, m_n, _ = _score_translations(b0, r1_n, ref.t_C1inC0[None], threshold, inf_n)
+        if np.count_nonzero(m_n[0] & inf_n) >= np.count_nonzero(mask & informative):
+            return ref.R_C1toC0, t_n[0], m_n[0], inf_n
+    return R, t, mask, informative
+
+
 def ransac_relative_translation(
     b0: np.ndarray,
     b1: np.ndarray,
@@ -203,15 +272,7 @@ def ransac_relative_translation(
     R = geo.check_rotation(R_C1toC0, "R_C1toC0")
     empty = np.zeros(b0.shape[0], dtype=bool)
     sin_min = math.sin(math.radians(opt.min_parallax_deg))
-
-    def setup(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        r1 = b1 @ R.T
-        n = geo.cross(b0, r1)
-        norms = np.linalg.norm(n, axis=1)
-        informative = (norms >= sin_min) & (np.sum(b0 * r1, axis=1) > -1.0 + 1e-9)
-        return r1, n, norms, informative
-
-    r1, n, norms, informative = setup(R)
+    r1, n, norms, informative = _parallax_setup(b0, b1, R, sin_min)
     cand = np.flatnonzero(informative)
     if cand.size < max(2, opt.min_inliers):
         return RelativeTranslationResult(None, empty, 0, R)
@@ -228,29 +289,11 @@ def ransac_relative_translation(
     t, mask = out.model, out.inlier_mask
     if t is None:
         return RelativeTranslationResult(None, empty, out.n_iter, R)
-    for _ in range(4 if opt.refine else 0):  # local optimisation: re-fit, re-select
-        t_ref = geo.relative_translation_2pt(b0[mask & informative], b1[mask & informative], R)
-        if t_ref is None:
-            break
-        t_new, m_new, _ = _score_translations(b0, r1, t_ref[None], threshold, informative)
-        if np.count_nonzero(m_new[0] & informative) < np.count_nonzero(mask & informative) // 2:
-            break
-        done = np.array_equal(m_new[0], mask)
-        t, mask = t_new[0], m_new[0]
-        if done:
-            break
-    if not opt.refine:
-        t_new, m_new, _ = _score_translations(b0, r1, t[None], threshold, informative)
-        t, mask = t_new[0], m_new[0]
+    t, mask = _refit_translation(b0, b1, r1, R, t, mask, informative, threshold, opt.refine)
     if opt.refine_rotation:
-        sel = _widened_mask(b0, r1, t, loose, informative)
-        huber = math.acos(max(1.0 - threshold, -1.0))
-        ref = geo.refine_relative_pose(b0[sel], b1[sel], R, t, huber=huber)
-        if ref is not None:
-            r1_n, _, _, inf_n = setup(ref.R_C1toC0)
-            t_n, m_n, _ = _score_translations(b0, r1_n, ref.t_C1inC0[None], threshold, inf_n)
-            if np.count_nonzero(m_n[0] & inf_n) >= np.count_nonzero(mask & informative):
-                R, t, mask, informative = ref.R_C1toC0, t_n[0], m_n[0], inf_n
+        R, t, mask, informative = _refine_rotation(
+            b0, b1, r1, R, t, mask, informative, threshold, loose, sin_min
+        )
     if np.count_nonzero(mask & informative) < opt.min_inliers:
         return RelativeTranslationResult(None, empty, out.n_iter, R)
     return RelativeTranslationResult(t, mask, out.n_iter, R)
@@ -336,7 +379,7 @@ def _polish(
             if c is not None:
                 p_new = c
         if opt.refine:
-            ref = geo.refine_pose(
+            ref = refine_pose(
                 b_C[mask], p_W[mask], R_new, p_new, opt.refine_iterations, huber=huber
             )
             if ref is not None:
@@ -350,6 +393,49 @@ def _polish(
             break
     assert best is not None
     return best
+
+
+def _two_point_scorer(
+    b_C: np.ndarray, p_W: np.ndarray, R_prior: np.ndarray, usable: np.ndarray, loose: float
+) -> ScoreFn:
+    """Scores pairs of bearings by the camera centre their rays give with the rotation prior."""
+    d = b_C @ R_prior.T
+
+    def score2(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d1, d2, p1, p2 = d[idx[:, 0]], d[idx[:, 1]], p_W[idx[:, 0]], p_W[idx[:, 1]]
+        w = p1 - p2
+        cd = np.sum(d1 * d2, axis=1)
+        den = 1.0 - cd * cd
+        ok = den > 1e-10
+        den = np.where(ok, den, 1.0)
+        dw1, dw2 = np.sum(d1 * w, axis=1), np.sum(d2 * w, axis=1)
+        s, u = (dw1 - cd * dw2) / den, (cd * dw1 - dw2) / den
+        scale = np.maximum(np.linalg.norm(w, axis=1), geo.TINY)
+        ok &= (s > 1e-9 * scale) & (u > 1e-9 * scale)
+        c = 0.5 * ((p1 - s[:, None] * d1) + (p2 - u[:, None] * d2))[ok]
+        err = _pose_errors_batch(b_C, p_W, R_prior, c)
+        masks = (err < loose) & usable[None]
+        return c, masks, np.sum(np.where(masks, err, loose), axis=1)
+
+    return score2
+
+
+def _p3p_scorer(b_C: np.ndarray, p_W: np.ndarray, usable: np.ndarray, threshold: float) -> ScoreFn:
+    """Scores triples by their P3P poses; a model is ``[R_CtoW (9), p_CinW (3)]``."""
+    n = b_C.shape[0]
+
+    def score3(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        sols = [s for row in idx for s in geo.p3p(b_C[row], p_W[row])]
+        if not sols:
+            return np.zeros((0, 12)), np.zeros((0, n), dtype=bool), np.zeros(0)
+        Rs = np.stack([s[0] for s in sols])
+        ps = np.stack([s[1] for s in sols])
+        err = _pose_errors_batch(b_C, p_W, Rs, ps)
+        masks = (err < threshold) & usable[None]
+        models = np.concatenate([Rs.reshape(-1, 9), ps], axis=1)
+        return models, masks, np.sum(np.where(masks, err, threshold), axis=1)
+
+    return score3
 
 
 def ransac_absolute_pose(
@@ -374,25 +460,8 @@ def ransac_absolute_pose(
     R_prior = geo.check_rotation(R_prior, "R_prior")
     n = b_C.shape[0]
     usable = np.all(np.isfinite(p_W), axis=1) & np.all(np.isfinite(b_C), axis=1)
-    d = b_C @ R_prior.T
     loose = _widen(threshold, opt.prior_error_deg)
-
-    def score2(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        d1, d2, p1, p2 = d[idx[:, 0]], d[idx[:, 1]], p_W[idx[:, 0]], p_W[idx[:, 1]]
-        w = p1 - p2
-        cd = np.sum(d1 * d2, axis=1)
-        den = 1.0 - cd * cd
-        ok = den > 1e-10
-        den = np.where(ok, den, 1.0)
-        dw1, dw2 = np.sum(d1 * w, axis=1), np.sum(d2 * w, axis=1)
-        s, u = (dw1 - cd * dw2) / den, (cd * dw1 - dw2) / den
-        scale = np.maximum(np.linalg.norm(w, axis=1), geo.TINY)
-        ok &= (s > 1e-9 * scale) & (u > 1e-9 * scale)
-        c = 0.5 * ((p1 - s[:, None] * d1) + (p2 - u[:, None] * d2))[ok]
-        err = _pose_errors_batch(b_C, p_W, R_prior, c)
-        masks = (err < loose) & usable[None]
-        return c, masks, np.sum(np.where(masks, err, loose), axis=1)
-
+    score2 = _two_point_scorer(b_C, p_W, R_prior, usable, loose)
     out = adaptive_ransac(np.flatnonzero(usable), n, 2, score2, rng, opt.ransac)
     n_iter = out.n_iter
     best: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -401,19 +470,8 @@ def ransac_absolute_pose(
     used_p3p = False
     enough = max(opt.min_inliers, math.ceil(opt.min_inlier_ratio * n))
     if opt.p3p_fallback and (best is None or np.count_nonzero(best[2]) < enough):
-
-        def score3(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            sols = [s for row in idx for s in geo.p3p(b_C[row], p_W[row])]
-            if not sols:
-                return np.zeros((0, 12)), np.zeros((0, n), dtype=bool), np.zeros(0)
-            Rs = np.stack([s[0] for s in sols])
-            ps = np.stack([s[1] for s in sols])
-            err = _pose_errors_batch(b_C, p_W, Rs, ps)
-            masks = (err < threshold) & usable[None]
-            models = np.concatenate([Rs.reshape(-1, 9), ps], axis=1)
-            return models, masks, np.sum(np.where(masks, err, threshold), axis=1)
-
         cand = np.flatnonzero(usable & (b_C[:, 2] > opt.p3p_min_z))
+        score3 = _p3p_scorer(b_C, p_W, usable, threshold)
         out3 = adaptive_ransac(cand, n, 3, score3, rng, opt.p3p_ransac)
         n_iter += out3.n_iter
         if out3.model is not None:

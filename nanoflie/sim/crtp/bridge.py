@@ -68,7 +68,7 @@ class FirmwareBridge(Protocol):
 
 
 def standard_log_names() -> list[tuple[str, str]]:
-    """(name, ctype) of the log variables a client such as cfclient expects (CRTP.md)."""
+    """(name, ctype) of the log variables a client such as cfclient expects (docs/facts.md)."""
     names: list[tuple[str, str]] = [(f"stabilizer.{a}", "float") for a in ("roll", "pitch", "yaw")]
     names.append(("stabilizer.thrust", "float"))
     names += [(f"gyro.{a}", "float") for a in "xyz"]
@@ -80,7 +80,7 @@ def standard_log_names() -> list[tuple[str, str]]:
 
 
 def standard_param_names() -> list[tuple[str, str]]:
-    """(name, ctype) of the parameters a client expects (CRTP.md), all writable."""
+    """(name, ctype) of the parameters a client expects (docs/facts.md), all writable."""
     names: list[tuple[str, str]] = []
     for group in ("pid_attitude", "pid_rate"):
         for axis in ("roll", "pitch", "yaw"):

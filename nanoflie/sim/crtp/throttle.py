@@ -1,7 +1,7 @@
 """The downlink capacity model: a token bucket in front of the socket.
 
 The thesis measured the Crazyflie radio at about 6.4 ms one-way delay up to about
-5,900 B/s down, and 38 ms above (FACTS.md, Table 7.2): past the capacity, packets queue.
+5,900 B/s down, and 38 ms above (Table 7.2, docs/facts.md "Radio link"): past it, packets queue.
 The bucket charges each datagram's bytes when it is submitted and lets the token count go
 negative; a packet leaves when the count would be back at zero, so packets queue in FIFO
 order and the queueing delay grows with the excess. In ``drop`` mode a packet without

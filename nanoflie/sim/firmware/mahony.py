@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nanoflie.constants import DEG_PER_RAD, RAD_PER_DEG
 from nanoflie.jit import array_property, njit
 
 
@@ -87,10 +88,9 @@ def mahony_kernel(
     two_ki: float,
 ) -> None:
     """One ``sensfusion6`` update of the state array ``s`` (see :class:`MahonyFilter`)."""
-    k = math.pi / 180.0
-    gx *= k
-    gy *= k
-    gz *= k
+    gx *= RAD_PER_DEG
+    gy *= RAD_PER_DEG
+    gz *= RAD_PER_DEG
     q0, q1, q2, q3 = s[0], s[1], s[2], s[3]
     n2 = ax * ax + ay * ay + az * az
     if n2 > 0.0:
@@ -140,10 +140,9 @@ def mahony_euler(s: np.ndarray) -> tuple[float, float, float]:
     gy = 2.0 * (q0 * q1 + q2 * q3)
     gz = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
     gx = max(-1.0, min(1.0, gx))
-    r2d = 180.0 / math.pi
-    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * r2d
-    pitch = math.asin(gx) * r2d
-    roll = math.atan2(gy, gz) * r2d
+    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3) * DEG_PER_RAD
+    pitch = math.asin(gx) * DEG_PER_RAD
+    roll = math.atan2(gy, gz) * DEG_PER_RAD
     return roll, pitch, yaw
 
 

@@ -8,7 +8,7 @@ measurement, the yaw-rate setpoint integrated into a yaw-angle setpoint, the mot
 shifted off all four.
 
 Sources: bitcraze/crazyflie-firmware ``pid.c``, ``controller_pid.c``/``attitude_pid_controller.c``
-(gains from the 2014.12 tag and ``platform_defaults_cf2.h``), summarised in shared/FACTS.md.
+(gains from the 2014.12 tag and ``platform_defaults_cf2.h``), in docs/facts.md "Onboard firmware".
 """
 
 from __future__ import annotations

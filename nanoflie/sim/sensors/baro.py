@@ -1,6 +1,6 @@
 """MS5611 barometers: the one on the vehicle and a static reference on the ground.
 
-Numbers (FACTS.md, thesis sec. 3.2.2, 6.6.5, 7.1.3): pressure converted at about 90 Hz and
+Numbers (docs/facts.md "Barometer"; thesis sec. 3.2.2, 6.6.5, 7.1.3): pressure at about 90 Hz and
 temperature at 10 Hz; RMS noise 6.5, 4.2, 2.7, 1.8, 1.2 Pa at OSR 256 ... 4096; output in 1 Pa
 (0.01 mbar) steps. Altitude from pressure is the hypsometric approximation of eq. 6.8,
 ``asl = 44330.76923 * (1 - (p / 101325 Pa) ** 0.190263)``.
@@ -27,12 +27,12 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from nanoflie.config import bounded
+from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.messages import Baro
 
 if TYPE_CHECKING:
     from nanoflie.sim.crazyflie import SimCrazyflie
 
-G = 9.80665
 P_STANDARD_PA = 101325.0  # 760 mmHg, p0 of eq. 6.8
 ASL_SCALE_M = 44330.76923
 ASL_EXPONENT = 0.190263
@@ -64,7 +64,7 @@ def compensated_agl_m(flyer: Baro, reference: Baro) -> float:
 
 @dataclass(frozen=True)
 class WeatherOptions:
-    """Room pressure and temperature (FACTS.md: 0.5-1.7 Pa/min drift, 5-25 Pa steps)."""
+    """Room pressure and temperature (docs/facts.md: 0.5-1.7 Pa/min drift, 5-25 Pa steps)."""
 
     sea_level_pa: float = bounded(P_STANDARD_PA, 80000.0, 110000.0)
     drift_min_pa_min: float = bounded(0.5, 0.0, 100.0, "slowest weather drift")
@@ -311,7 +311,7 @@ def vehicle_barometer(
     qz = vehicle.world.qpos_adr + 2
     qpos = vehicle.data.qpos
     rotor_offset = vehicle.world.rotor_height_offset
-    weight = vehicle.mass * G
+    weight = vehicle.mass * GRAVITY_M_S2
 
     def height() -> float:
         return float(qpos[qz])

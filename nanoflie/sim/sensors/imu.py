@@ -15,10 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from nanoflie.config import bounded
+from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.jit import njit
-
-DEG = math.pi / 180.0
-G = 9.80665
 
 
 @dataclass(frozen=True)
@@ -50,12 +48,12 @@ class ImuNoise:
         b = rng.standard_normal(6)
         self.p = np.array(
             [
-                *(on * opts.gyro_bias_std_deg_s * DEG * float(x) for x in b[:3]),
+                *(on * opts.gyro_bias_std_deg_s * RAD_PER_DEG * float(x) for x in b[:3]),
                 *(on * opts.acc_bias_std_m_s2 * float(x) for x in b[3:]),
-                on * opts.gyro_bias_walk_deg_s_rts * DEG / math.sqrt(rate_hz),
-                on * opts.gyro_density_deg_s_rthz * DEG * math.sqrt(rate_hz),
-                on * opts.vibration_gyro_std_deg_s * DEG,
-                on * opts.acc_density_ug_rthz * 1e-6 * G * math.sqrt(rate_hz),
+                on * opts.gyro_bias_walk_deg_s_rts * RAD_PER_DEG / math.sqrt(rate_hz),
+                on * opts.gyro_density_deg_s_rthz * RAD_PER_DEG * math.sqrt(rate_hz),
+                on * opts.vibration_gyro_std_deg_s * RAD_PER_DEG,
+                on * opts.acc_density_ug_rthz * 1e-6 * GRAVITY_M_S2 * math.sqrt(rate_hz),
                 on * opts.vibration_acc_std_m_s2,
             ]
         )

@@ -2,7 +2,7 @@
 
 The simulator calls :meth:`PalCamera.render_field` twice, ``field_dt`` (20 ms) apart in sim time,
 then :meth:`PalCamera.compose`, which weaves the fields and adds the artefacts of the thesis
-camera (FACTS.md "Analog PAL chain"): sensor noise, the black border, motor interference
+camera (docs/facts.md "PAL camera and lens"): sensor noise, the black border, motor interference
 (without the 5 V regulator), transmission corruption, the capture lag and frame drops.
 
 Rendering: each field renders an oversized pinhole view of the MJCF camera at half height
@@ -252,6 +252,16 @@ class PalCamera:
         if not self.options.colour:
             raw = cv2.cvtColor(raw, cv2.COLOR_RGB2GRAY, dst=self._grey)
         return self.remap.remap_field(raw, parity, bottom_up=True)
+
+    def render_fields_at_once(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """(older, newer) fields from one render of ``data``: a frame without motion between
+        its fields, at half the cost, for a consumer that rebuilds the older field anyway."""
+        raw = self._render_raw(data)
+        if not self.options.colour:
+            raw = cv2.cvtColor(raw, cv2.COLOR_RGB2GRAY, dst=self._grey)
+        older = self.options.older_parity
+        return (self.remap.remap_field(raw, older, bottom_up=True),
+                self.remap.remap_field(raw, 1 - older, bottom_up=True))
 
     def compose(self, older: np.ndarray, newer: np.ndarray, *, t_capture: float,
                 thrust_frac: float, vbat_v: float, seq: int) -> CameraFrame | None:

@@ -4,7 +4,7 @@ Every function takes an options dataclass and, where it draws, an explicit
 ``numpy.random.Generator``. Images are uint8, (H, W) grey or (H, W, 3) RGB. Transmission
 corruption lives in :mod:`nanoflie.sim.sensors.pal_corruption`.
 
-Numbers (FACTS.md "Analog PAL chain", thesis sec. 3.3.1-3.3.3, 6.6.2):
+Numbers (docs/facts.md "PAL camera and lens", thesis sec. 3.3.1-3.3.3, 6.6.2):
 
 * 576i50: two 288-row fields 20 ms apart, woven into a 720x576 frame; the even rows are older.
 * CCTV-class SNR of at least 50 dB: sigma = 255 / 10^(SNR/20), about 0.8 DN.

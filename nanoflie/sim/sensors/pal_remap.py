@@ -6,7 +6,7 @@ the black border is on (plus a margin of a few pixels), and its focal length is
 ``pinhole_scale`` times the fisheye's centre focal length ``fx * 2 tan(omega/2) / omega``. For
 the thesis lens at ``pinhole_scale`` 0.55 this is 882 x 708 px (354 rows per field) at a
 vertical FOV of about 119 deg for the whole image, and 728 x 596 px (298 rows, 110 deg) inside
-the default border, 30 % fewer pixels (FACTS.md: about 1284x963 at 115 deg at full centre
+the default border, 30 % fewer pixels (docs/facts.md: about 1284x963 at 115 deg at full centre
 resolution). The centre is undersampled by 1/``pinhole_scale``, like the soft
 image of the cheap lens and the analog link (about 5 MHz luma, some 500 px a line); 0.55 was
 chosen by measurement, as the largest that keeps a textured room near the 25 ms budget on the

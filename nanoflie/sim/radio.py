@@ -1,0 +1,100 @@
+"""The simulated Crazyradio link: setpoints up, scheduled telemetry down.
+
+:class:`Radio` holds the two :class:`~nanoflie.sim.link.DelayLine` queues (latency, jitter and
+loss) and the telemetry schedule: each enabled kind (attitude, IMU, barometer, battery) is
+sampled at its rate from the vehicle and pushed on the downlink. The bytes per second the
+schedule puts on the air set the link load, and so the latency, of both directions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+from nanoflie.config import bounded
+from nanoflie.messages import Setpoint
+from nanoflie.rng import RandomStreams
+from nanoflie.sim.link import DelayLine, LinkOptions
+
+#: Payload bytes of one telemetry message of each kind (a 4-byte timestamp and the values).
+TELEMETRY_BYTES: dict[str, int] = {
+    "attitude": 4 + 12,
+    "imu": 4 + 24,
+    "baro": 4 + 12,
+    "battery": 4 + 6,
+}
+
+TelemetrySource = Callable[[float], object | None]
+
+
+@dataclass(frozen=True)
+class TelemetryOptions:
+    attitude_hz: float = bounded(100.0, 0.0, 500.0)
+    imu_hz: float = bounded(100.0, 0.0, 500.0)
+    baro_hz: float = bounded(0.0, 0.0, 100.0, "0 until the barometer model is enabled")
+    battery_hz: float = bounded(10.0, 0.0, 100.0)
+
+
+class Radio:
+    """Uplink and downlink; :meth:`telemetry_tick` samples the telemetry that is due.
+
+    ``sources`` maps each telemetry kind to a function of the time that returns its message
+    (or None when there is nothing to send, e.g. a barometer that is off).
+    """
+
+    def __init__(
+        self,
+        telemetry: TelemetryOptions,
+        link: LinkOptions,
+        rngs: RandomStreams,
+        sources: Mapping[str, TelemetrySource],
+    ):
+        self.link_options = link
+        self.uplink: DelayLine[Setpoint] = DelayLine(link, rngs.uplink)
+        self.downlink: DelayLine[object] = DelayLine(link, rngs.downlink)
+        self._sources = dict(sources)
+        self._due: dict[str, tuple[float, float]] = {}
+        for name, hz in (
+            ("attitude", telemetry.attitude_hz),
+            ("imu", telemetry.imu_hz),
+            ("baro", telemetry.baro_hz),
+            ("battery", telemetry.battery_hz),
+        ):
+            if hz > 0:
+                self._due[name] = (0.0, 1.0 / hz)
+        self.downlink_bytes_s = self._downlink_load()
+        self.downlink.set_downlink_load(self.downlink_bytes_s)
+        self.uplink.set_downlink_load(self.downlink_bytes_s)
+
+    def _downlink_load(self) -> float:
+        """Bytes per second the configured telemetry puts on the radio."""
+        total = 0.0
+        for name, (_, period) in self._due.items():
+            total += (TELEMETRY_BYTES[name] + self.link_options.packet_overhead_b) / period
+        return total
+
+    def send(self, t: float, setpoint: Setpoint) -> None:
+        """A setpoint sent from the host at ``t``."""
+        self.uplink.push(t, setpoint)
+
+    def received(self, t: float) -> list[object]:
+        """Telemetry that reached the host by ``t``, oldest first."""
+        return self.downlink.pop_ready(t)
+
+    def stop_telemetry(self) -> None:
+        """Send no more telemetry (for hosts that read the vehicle's state directly).
+
+        The link load of the configured telemetry, and so the latency, stays as configured.
+        """
+        self._due = {}
+
+    def telemetry_tick(self, t: float) -> None:
+        """Sample and push every telemetry kind that is due at ``t``."""
+        due = self._due
+        for name, (t_next, period) in due.items():
+            if t < t_next:
+                continue
+            due[name] = (t_next + period, period)
+            msg = self._sources[name](t)
+            if msg is not None:
+                self.downlink.push(t, msg)
