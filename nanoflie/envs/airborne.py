@@ -111,7 +111,7 @@ class VehicleFactory:
         self.lag = vo.motors.lag
 
     def reset(
-        self, start: StartState, params: EpisodeParams, streams: dict[str, np.random.Generator]
+        self, start: StartState, params: EpisodeParams, streams: RandomStreams
     ) -> tuple[SimCrazyflie, float]:
         """A vehicle at ``start``; returns it and its hover PWM per motor."""
         w = self.world
@@ -126,11 +126,6 @@ class VehicleFactory:
         w.vehicle_mass = self._vehicle_mass0 * s
         if self.lag:
             m.actuator_dynprm[self._thrust_ids, 0] = params.motor_time_constant_s
-        qa, va = w.qpos_adr, w.qvel_adr
-        d.qpos[qa : qa + 3] = start.p_BinW
-        d.qpos[qa + 3 : qa + 7] = start.q_WtoB_wxyz
-        d.qvel[va : va + 3] = start.v_BinW
-        d.qvel[va + 3 : va + 6] = start.omega_B
         vo = self.options.vehicle
         vo = replace(
             vo,
@@ -138,6 +133,7 @@ class VehicleFactory:
             battery=replace(vo.battery, initial_soc=params.battery_soc),
         )
         veh = SimCrazyflie(w, vo, streams)
+        veh.set_state(start.p_BinW, start.q_WtoB_wxyz, start.v_BinW, start.omega_B)
         hover_n = w.vehicle_mass * GRAVITY_M_S2 / 4.0
         veh.set_rotor_thrust(hover_n)
         veh.calibrator.bias = tuple(b * DEG_PER_RAD for b in veh.imu.gyro_bias)
