@@ -109,29 +109,12 @@ def fly(
     wall0 = time.perf_counter()
     try:
         loop.run(progress)
-        result = _result(sc, seed, loop, source, vehicle, time.perf_counter() - wall0)
+        wall = time.perf_counter() - wall0
+        result = loop.result(
+            seed, source, vehicle, vehicle.t, wall, source.diagnostics(), loop.flight_time
+        )
     finally:
         source.close()
         for obs in observers:
             obs.finish(result)
     return result
-
-
-def _result(sc: Scenario, seed: int, loop: FlightLoop, source, vehicle, wall_s: float):
-    scored = source.scored_estimates() if hasattr(source, "scored_estimates") else None
-    return FlightResult(
-        scenario=sc,
-        seed=seed,
-        log=loop.log,
-        timeline=loop.timeline,
-        stable=loop.failure is None,
-        failure=loop.failure,
-        duration_s=vehicle.t,
-        wall_s=wall_s,
-        flight_time_s=loop.flight_time,
-        estimator_name=source.name,
-        vehicle=vehicle,
-        source_diagnostics=source.diagnostics(),
-        pose_loss=loop.failsafe.events,
-        scored_estimates=scored,
-    )

@@ -432,28 +432,11 @@ def _fly(sc, seed, duration_s, progress, observers, o, clock, streams: HardwareS
         link.cut()
         diagnostics = source.diagnostics()
         source.close()
-    return _result(sc, seed, loop, source, link, streams, latency, min(t, t_end), diagnostics)
-
-
-def _result(sc, seed, loop, source, link, streams, latency, duration, source_diag):
     v = link.vehicle
-    scored = source.scored_estimates() if hasattr(source, "scored_estimates") else None
-    return FlightResult(
-        scenario=sc,
-        seed=seed,
-        log=loop.log,
-        timeline=loop.timeline,
-        stable=loop.failure is None,
-        failure=loop.failure,
-        duration_s=duration,
-        wall_s=duration,
-        flight_time_s=None,
-        estimator_name=source.name,
-        vehicle=HilVehicleInfo(v.uri, float(v.downlink_B_s), v.connect_time_s, dict(v.counts)),
-        source_diagnostics={**source_diag, **_diagnostics(sc, link, streams, loop, latency)},
-        pose_loss=loop.failsafe.events,
-        scored_estimates=scored,
-    )
+    info = HilVehicleInfo(v.uri, float(v.downlink_B_s), v.connect_time_s, dict(v.counts))
+    diagnostics.update(_diagnostics(sc, link, streams, loop, latency))
+    duration = min(t, t_end)
+    return loop.result(seed, source, info, duration, duration, diagnostics)
 
 
 def _diagnostics(sc, link: CflibLink, streams: HardwareStreams, loop, latency) -> dict:

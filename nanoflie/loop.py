@@ -262,6 +262,35 @@ class FlightLoop:
             progress(min(t, t_end), t_end)
         return t
 
+    def result(
+        self,
+        seed: int,
+        source,
+        vehicle,
+        duration_s: float,
+        wall_s: float,
+        diagnostics: dict,
+        flight_time_s: float | None = None,
+    ) -> FlightResult:
+        """The flight's result: the log, the outcome and what the source and vehicle report."""
+        scored = source.scored_estimates() if hasattr(source, "scored_estimates") else None
+        return FlightResult(
+            scenario=self.sc,
+            seed=seed,
+            log=self.log,
+            timeline=self.timeline,
+            stable=self.failure is None,
+            failure=self.failure,
+            duration_s=duration_s,
+            wall_s=wall_s,
+            flight_time_s=flight_time_s,
+            estimator_name=source.name,
+            vehicle=vehicle,
+            source_diagnostics=diagnostics,
+            pose_loss=self.failsafe.events,
+            scored_estimates=scored,
+        )
+
     # -- the tick kinds ----------------------------------------------------------------------
     def _observe(self, t: float) -> None:
         for obs in self.observers:

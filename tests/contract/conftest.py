@@ -2,27 +2,17 @@
 
 from __future__ import annotations
 
-import threading
-
 import pytest
-from hil_common import free_port_triple
+from hil_common import served
 
 from nanoflie.scenario import load_scenario
-from nanoflie.serve import SimServer
 
 
 @pytest.fixture(scope="module")
 def server():
     """One served vehicle for the module (the link-loss test stops it last)."""
-    srv = SimServer(load_scenario("hover_mocap"), port=free_port_triple()).start()
-    stop = threading.Event()
-    thread = threading.Thread(target=srv.run, args=(stop,), daemon=True)
-    thread.start()
-    srv.stop_event = stop
-    yield srv
-    stop.set()
-    thread.join(2.0)
-    srv.close()
+    with served(load_scenario("hover_mocap")) as srv:
+        yield srv
 
 
 @pytest.fixture(scope="module")

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
+import threading
 
 import numpy as np
 
@@ -37,3 +39,24 @@ def free_port_triple() -> int:
 
 def client_env(home: str) -> dict[str, str]:
     return dict(os.environ, HOME=home)
+
+
+@contextlib.contextmanager
+def served(sc, port: int | None = None):
+    """A :class:`SimServer` (what ``nanoflie serve`` runs) for ``sc`` stepping in a thread.
+
+    ``server.stop_event`` stops its loop early (a peer that goes away without a word).
+    """
+    from nanoflie.serve import SimServer
+
+    srv = SimServer(sc, port=free_port_triple() if port is None else port).start()
+    stop = threading.Event()
+    thread = threading.Thread(target=srv.run, args=(stop,), daemon=True)
+    thread.start()
+    srv.stop_event = stop
+    try:
+        yield srv
+    finally:
+        stop.set()
+        thread.join(2.0)
+        srv.close()

@@ -9,20 +9,17 @@ first pose, as :mod:`tests.integration.test_failsafe` shows in simulation.
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import pytest
 
 pytest.importorskip("cflib.crtp")
 
-from hil_common import free_port_triple  # noqa: E402
+from hil_common import served  # noqa: E402
 
 from nanoflie.hardware.crazyflie import CflibOptions  # noqa: E402
 from nanoflie.hil import HilOptions, fly_vehicle  # noqa: E402
 from nanoflie.outputs import compute_metrics  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
-from nanoflie.serve import SimServer  # noqa: E402
 
 HOVER = [
     "mission.takeoff.ramp_s=1.5",
@@ -34,17 +31,9 @@ OUTAGE_S = (7.0, 8.0)  # on the server's clock: the client's hover runs from abo
 
 @pytest.fixture()
 def outage_server():
-    sc = load_scenario(
-        "hover_mocap", [f"pose_source.mocap.outages_s=[[{OUTAGE_S[0]}, {OUTAGE_S[1]}]]"]
-    )
-    srv = SimServer(sc, port=free_port_triple()).start()
-    stop = threading.Event()
-    thread = threading.Thread(target=srv.run, args=(stop,), daemon=True)
-    thread.start()
-    yield srv
-    stop.set()
-    thread.join(2.0)
-    srv.close()
+    outage = f"pose_source.mocap.outages_s=[[{OUTAGE_S[0]}, {OUTAGE_S[1]}]]"
+    with served(load_scenario("hover_mocap", [outage])) as srv:
+        yield srv
 
 
 def test_a_one_second_mocap_outage_is_held_level_on_hardware(outage_server, tmp_path):
