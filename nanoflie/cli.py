@@ -34,6 +34,7 @@ COMMAND_MODULES: dict[str, tuple[str, str]] = {
     "slam": ("nanoflie.sources.offline_slam", "run the VI-SLAM on a EuRoC-layout folder"),
     "report": ("nanoflie.report", "write an HTML report from run folders"),
     "snapshot": ("nanoflie.snapshot", "write PNGs of the simulated sensors"),
+    "export-model": ("nanoflie.export_model", "write a vehicle or a room as a standalone MJCF"),
 }
 
 
@@ -159,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def cmd_fly(args) -> int:
     from nanoflie.flight import fly
-    from nanoflie.outputs import write_outputs
+    from nanoflie.outputs import estimator_failure, write_outputs
     from nanoflie.scenario import load_scenario
 
     sc = load_scenario(args.scenario, args.set)
@@ -204,6 +205,9 @@ def cmd_fly(args) -> int:
     metrics = write_outputs(result, out, with_figures=not args.no_figures)
     if not args.quiet:
         print_summary(metrics, out)
+    failure = estimator_failure(metrics)
+    if failure:  # on stderr too, and in metrics.json (estimator.status, stable)
+        print(f"nanoflie: {failure}", file=sys.stderr)
     return 0
 
 

@@ -6,10 +6,17 @@ present: ``baro0``, ``baro_ref0``, ``attitude0`` and ``depth0``. A real EuRoC se
 barometer or attitude; those fields are None. Timestamps stay integer nanoseconds (``t_ns``);
 ``t`` properties give seconds. Malformed files raise
 :class:`~nanoflie.errors.ScenarioError` naming the file and the line.
+
+As published: the ``sensor.yaml`` files may start with OpenCV's ``%YAML:1.0`` line; the ground
+truth may use the original EuRoC header (``#timestamp, p_RS_R_x [m], ...``) or the OpenVINS
+one (``#time(ns),px,py,pz,qw,...``), whose columns are in the same order. Frames that
+``data.csv`` lists but whose image is absent (a cut excerpt, dropped frames) are skipped with
+one warning giving their count; :attr:`ImageStream.missing` keeps that count.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +25,7 @@ import numpy as np
 from nanoflie.errors import ScenarioError
 from nanoflie.trajectory import EurocState, read_euroc_groundtruth
 
+logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ImageStream:
@@ -26,6 +34,7 @@ class ImageStream:
     t_ns: np.ndarray  # (N,) int64
     paths: tuple[Path, ...]
     yaml_path: Path | None
+    missing: int = 0  # frames data.csv lists whose image is absent (skipped)
 
     @property
     def frames(self) -> list[tuple[int, Path]]:
@@ -141,13 +150,17 @@ def _images(folder: Path, what: str) -> ImageStream | None:
     if not csv.exists():
         return None
     stamps, rows = read_csv_rows(csv, 2, f"{what}: timestamp, filename")
-    paths = tuple(folder / "data" / r[0] for r in rows)
-    missing = [p for p in paths if not p.exists()]
+    paths = [folder / "data" / r[0] for r in rows]
+    present = np.array([p.exists() for p in paths], dtype=bool)
+    missing = int(np.count_nonzero(~present))
     if missing:
-        raise ScenarioError(f"{len(missing)} listed images are missing, e.g. {missing[0].name}",
-                            file=str(csv))
+        first = next(p for p, ok in zip(paths, present, strict=True) if not ok)
+        logger.warning("%s: %d of %d listed frames have no image (e.g. %s); skipping them",
+                       csv, missing, len(paths), first.name)
+    kept = tuple(p for p, ok in zip(paths, present, strict=True) if ok)
     yaml_path = folder / "sensor.yaml"
-    return ImageStream(stamps, paths, yaml_path if yaml_path.exists() else None)
+    return ImageStream(stamps[present], kept, yaml_path if yaml_path.exists() else None,
+                       missing)
 
 
 def _baro(folder: Path) -> BaroSeries | None:
@@ -171,7 +184,9 @@ def _cam_T_BS(cam_dir: Path) -> np.ndarray | None:
         return None
     import yaml
 
-    doc = yaml.safe_load(extra.read_text())
+    from nanoflie.geometry.camera_yaml import strip_opencv_header
+
+    doc = yaml.safe_load(strip_opencv_header(extra.read_text()))
     try:
         T = np.array(doc["T_BS"]["data"], dtype=float).reshape(4, 4)
     except (TypeError, KeyError, ValueError) as exc:

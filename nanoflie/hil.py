@@ -407,6 +407,7 @@ def _fly(sc, seed, duration_s, progress, observers, o, clock, streams: HardwareS
     source = source_factory(sc.pose_source.kind)(ctx, streams.source)
     for obs in observers:
         obs.start(ctx)  # before the clock starts: a recorder may take seconds to open
+    controller = _warmed_controller(sc)
     t0 = wait_for_streams(streams, link, o.first_pose_timeout_s, clock)
     wall.t0 = link.t0 = t0
     streams.set_origin(t0)
@@ -422,7 +423,6 @@ def _fly(sc, seed, duration_s, progress, observers, o, clock, streams: HardwareS
         on_failure=lambda why: logger.error("HIL flight of %s: %s; cutting motors", sc.name, why),
     )
     loop_observers = observers + ([truth] if isinstance(truth, PoseTruth) else [])
-    controller = make_controller(sc)
     loop = FlightLoop(
         sc, timeline, wall, link, truth, source, controller, loop_observers, loop_options
     )
@@ -437,6 +437,17 @@ def _fly(sc, seed, duration_s, progress, observers, o, clock, streams: HardwareS
     diagnostics.update(_diagnostics(sc, link, streams, loop, latency))
     duration = min(t, t_end)
     return loop.result(seed, source, info, duration, duration, diagnostics)
+
+
+def _warmed_controller(sc: Scenario):
+    """The scenario's controller after one update and a reset: its first update loads the
+    compiled PID kernels (a few hundred ms), which must not stall the wall-clock loop."""
+    controller = make_controller(sc)
+    p = np.asarray(sc.world.start_p, dtype=float)
+    goal = Timeline.from_scenario(sc, p).goal(0.0)
+    controller.update(PoseEstimate(0.0, p, np.array([1.0, 0.0, 0.0, 0.0]), "warm-up", True), goal)
+    controller.reset()
+    return controller
 
 
 def _diagnostics(sc, link: CflibLink, streams: HardwareStreams, loop, latency) -> dict:

@@ -90,9 +90,31 @@ def _estimator_metrics(result: FlightResult) -> dict:
             "scale_error_pct": (score or {}).get("scale_error_pct"),
             "scale_sim3": sim3["scale"],
         }
+    est_block.update(_outcome(diag))
     if diag:
         est_block["diagnostics"] = diag
     return est_block
+
+
+def _outcome(diag: dict) -> dict:
+    """``status``, ``initialised`` and ``lost_s`` of a source whose estimator reports them."""
+    slam = diag.get("slam") if isinstance(diag, dict) else None
+    outcome = slam.get("outcome") if isinstance(slam, dict) else None
+    if not isinstance(outcome, dict):
+        return {}
+    keys = ("status", "initialised", "lost_s", "reason")
+    return {k: outcome[k] for k in keys if k in outcome}
+
+
+def estimator_failure(metrics: dict) -> str | None:
+    """A sentence when the estimator did not deliver (never initialised, lost, no pose)."""
+    est = metrics.get("estimator") or {}
+    name = est.get("name", "the estimator")
+    if est.get("status") not in (None, "ok"):
+        return f"estimator {name}: {est['status']}: {est.get('reason', '')}".rstrip(": ")
+    if est.get("frames", 1) == 0:
+        return f"estimator {name}: the pose source never delivered a pose"
+    return None
 
 
 def compute_metrics(result: FlightResult) -> dict:
@@ -114,6 +136,9 @@ def compute_metrics(result: FlightResult) -> dict:
     if steps:
         out["waypoints"] = waypoint_metrics(a["t"], a["p_gt"], steps)
     out["estimator"] = _estimator_metrics(result)
+    if out["estimator"]["frames"] == 0 and out["stable"]:
+        out["stable"] = False  # a flight on a source that never gave a pose is no success
+        out["failure"] = estimator_failure(out)
     out["realtime_factor"] = float(result.realtime_factor)
     if result.flight_time_s is not None:
         out["flight_time_s"] = float(result.flight_time_s)

@@ -346,6 +346,9 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         raise ScenarioError(f"--duration must be positive, got {args.duration}", key="--duration")
     seed = sc.seed if args.seed is None else args.seed
+    if not sc.vehicle.camera_powered:  # even with --quiet: the dataset will have no cam0/
+        print(f"warning: scenario {sc.name} has no camera (vehicle.camera_powered is false); "
+              "the dataset gets no cam0/ and `nanoflie slam` cannot run on it", file=sys.stderr)
     camera_options = None
     if args.clean:
         from nanoflie.sim.sensors.pal import clean_options

@@ -26,7 +26,7 @@ from nanoflie.geometry.rotation import quat_from_rpy
 from nanoflie.messages import Setpoint
 from nanoflie.rng import RandomStreams
 from nanoflie.sim.crazyflie import SimCrazyflie
-from nanoflie.sim.power import pwm_for_thrust
+from nanoflie.sim.power import pwm_for_thrust, resolve_motors
 from nanoflie.sim.world import WorldOptions
 
 
@@ -127,9 +127,10 @@ class VehicleFactory:
         if self.lag:
             m.actuator_dynprm[self._thrust_ids, 0] = params.motor_time_constant_s
         vo = self.options.vehicle
+        motors = resolve_motors(vo.motors, vo.model)  # the model's own thrust curve, then scaled
         vo = replace(
             vo,
-            motors=replace(vo.motors, thrust_scale=vo.motors.thrust_scale * params.thrust_scale),
+            motors=replace(motors, thrust_scale=motors.thrust_scale * params.thrust_scale),
             battery=replace(vo.battery, initial_soc=params.battery_soc),
         )
         veh = SimCrazyflie(w, vo, streams)

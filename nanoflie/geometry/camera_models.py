@@ -4,7 +4,7 @@ Camera frame C follows OpenCV: z along the optical axis, x right, y down. Pixel 
 follow OpenCV too: the centre of the top-left pixel is (0, 0), so an image spans
 ``[-0.5, width - 0.5) x [-0.5, height - 0.5)`` and its centre is ``((width-1)/2, (height-1)/2)``.
 
-Two models:
+Three models:
 
 * :class:`FovCamera`, the field-of-view model of Devernay and Faugeras (2001), as PTAM and
   COLMAP (``FOV``) implement it. With the normalised pinhole radius ``r_u = |(x/z, y/z)|``::
@@ -18,8 +18,15 @@ Two models:
   ``r -> 0`` and ``omega -> 0`` (where the model becomes a pinhole).
 * :class:`PinholeRadtanCamera`, OpenCV's pinhole with radial-tangential distortion
   (k1, k2, p1, p2), as in EuRoC's ``sensor.yaml``.
+* :class:`EquidistantCamera`, the equidistant (Kannala-Brandt) fisheye of OpenCV's
+  ``cv2.fisheye`` and Kalibr's ``equidistant`` (TUM-VI): with the incidence angle
+  ``theta = atan2(|(x, y)|, z)``::
 
-Both satisfy the :class:`Camera` protocol. :func:`pal_fisheye_default` gives the thesis lens.
+      theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)
+
+  and the distorted normalised point ``(x, y) / |(x, y)| * theta_d``.
+
+All satisfy the :class:`Camera` protocol. :func:`pal_fisheye_default` gives the thesis lens.
 """
 
 from __future__ import annotations
@@ -249,6 +256,85 @@ class PinholeRadtanCamera:
         xy = self.undistort_normalised(xy_d)
         bearing = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
         return bearing / np.linalg.norm(bearing, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class EquidistantCamera:
+    """Equidistant (Kannala-Brandt, k1..k4) fisheye, as ``cv2.fisheye`` with zero skew."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    k1: float
+    k2: float
+    k3: float
+    k4: float
+    width: int
+    height: int
+    undistort_iterations: int = 30
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
+        if self.fx <= 0 or self.fy <= 0:
+            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+
+    @property
+    def max_theta(self) -> float:
+        """Incidence angle (rad, at most pi) where theta_d(theta) stops growing."""
+        # d theta_d / d theta = 1 + 3 k1 t^2 + 5 k2 t^4 + 7 k3 t^6 + 9 k4 t^8, t^2 = s
+        roots = np.roots([9.0 * self.k4, 7.0 * self.k3, 5.0 * self.k2, 3.0 * self.k1, 1.0])
+        real = [math.sqrt(r.real) for r in np.atleast_1d(roots)
+                if abs(r.imag) < 1e-12 and r.real > 0]
+        return min([math.pi, *real])
+
+    def distort_theta(self, theta: np.ndarray) -> np.ndarray:
+        t2 = theta * theta
+        return theta * (1.0 + t2 * (self.k1 + t2 * (self.k2 + t2 * (self.k3 + t2 * self.k4))))
+
+    def undistort_theta(self, theta_d: np.ndarray) -> np.ndarray:
+        """Invert :meth:`distort_theta` by Newton's method (starting from theta_d)."""
+        theta = np.array(theta_d, dtype=np.float64, copy=True)
+        for _ in range(self.undistort_iterations):
+            t2 = theta * theta
+            slope = 1.0 + t2 * (3.0 * self.k1 + t2 * (5.0 * self.k2 + t2 * (
+                7.0 * self.k3 + t2 * 9.0 * self.k4)))
+            step = (self.distort_theta(theta) - theta_d) / slope
+            theta -= step
+            if np.max(np.abs(step), initial=0.0) < 1e-15:
+                break
+        return theta
+
+    def project(self, points_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pts = _as_points(points_C)
+        x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+        rho = np.hypot(x, y)
+        theta = np.arctan2(rho, z)
+        theta_d = self.distort_theta(theta)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gain = np.where(rho > 0, theta_d / np.where(rho > 0, rho, 1.0),
+                            1.0 / np.where(z > 0, z, 1.0))
+        uv = np.stack([self.fx * x * gain + self.cx, self.fy * y * gain + self.cy], axis=1)
+        in_range = (theta < self.max_theta) & ((rho > 0) | (z > 0))
+        uv[~in_range] = np.nan
+        with np.errstate(invalid="ignore"):
+            valid = in_range & _in_image(uv, self.width, self.height)
+        return uv, valid
+
+    def unproject(self, uv: np.ndarray) -> np.ndarray:
+        """Pixels -> unit bearings; NaN beyond the monotonic range of theta_d."""
+        pix = _as_pixels(uv)
+        xd = (pix[:, 0] - self.cx) / self.fx
+        yd = (pix[:, 1] - self.cy) / self.fy
+        theta_d = np.hypot(xd, yd)
+        theta = self.undistort_theta(theta_d)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = np.where(theta_d > 0, np.sin(theta) / np.where(theta_d > 0, theta_d, 1.0), 1.0)
+        bearing = np.stack([xd * k, yd * k, np.cos(theta)], axis=1)
+        bearing /= np.linalg.norm(bearing, axis=1, keepdims=True)
+        bearing[theta_d >= self.distort_theta(np.float64(self.max_theta))] = np.nan
+        return bearing
 
 
 # --- the thesis lens -------------------------------------------------------------------------

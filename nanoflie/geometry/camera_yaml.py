@@ -2,15 +2,17 @@
 
 nanoflie schema (written by :func:`save_camera_yaml`)::
 
-    model: fov                 # fov | pinhole-radtan
+    model: fov                 # fov | pinhole-radtan | equidistant
     width: 720                 # px
     height: 576                # px
     intrinsics: [fx, fy, cx, cy]   # px, OpenCV pixel centres
     omega: 0.93                # rad, model fov only
-    distortion: [k1, k2, p1, p2]   # model pinhole-radtan only
+    distortion: [k1, k2, p1, p2]   # model pinhole-radtan; [k1, k2, k3, k4] for equidistant
 
-EuRoC ``sensor.yaml`` (read only): ``camera_model: pinhole``, ``intrinsics: [fu, fv, cu, cv]``,
-``distortion_model: radial-tangential``, ``distortion_coefficients: [k1, k2, p1, p2]``,
+EuRoC ``sensor.yaml`` (read only; OpenCV's ``%YAML:1.0`` first line is accepted):
+``camera_model: pinhole``, ``intrinsics: [fu, fv, cu, cv]``, ``distortion_model:
+radial-tangential`` (``distortion_coefficients: [k1, k2, p1, p2]``) or ``equidistant``
+(Kannala-Brandt, ``[k1, k2, k3, k4]``, as TUM-VI and Kalibr write it),
 ``resolution: [width, height]`` and ``T_BS: {rows: 4, cols: 4, data: [16 values]}``, the pose of
 the sensor in the body frame (p_B = T_BS p_S).
 
@@ -29,13 +31,21 @@ import numpy as np
 import yaml
 
 from nanoflie.errors import ScenarioError
-from nanoflie.geometry.camera_models import Camera, FovCamera, PinholeRadtanCamera
+from nanoflie.geometry.camera_models import (
+    Camera,
+    EquidistantCamera,
+    FovCamera,
+    PinholeRadtanCamera,
+)
 
-MODELS = ("fov", "pinhole-radtan")
+MODELS = ("fov", "pinhole-radtan", "equidistant")
 _OWN_KEYS = {
     "fov": {"model", "width", "height", "intrinsics", "omega"},
     "pinhole-radtan": {"model", "width", "height", "intrinsics", "distortion"},
+    "equidistant": {"model", "width", "height", "intrinsics", "distortion"},
 }
+# EuRoC / Kalibr distortion_model -> the camera class taking (fx, fy, cx, cy, 4 coeffs, w, h)
+_DISTORTIONS = {"radial-tangential": PinholeRadtanCamera, "equidistant": EquidistantCamera}
 
 
 @dataclass(frozen=True)
@@ -65,9 +75,17 @@ def save_camera_yaml(path: str | Path, cam: Camera) -> None:
             "intrinsics": [float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)],
             "distortion": [float(cam.k1), float(cam.k2), float(cam.p1), float(cam.p2)],
         }
+    elif isinstance(cam, EquidistantCamera):
+        doc = {
+            "model": "equidistant",
+            "width": int(cam.width),
+            "height": int(cam.height),
+            "intrinsics": [float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)],
+            "distortion": [float(cam.k1), float(cam.k2), float(cam.k3), float(cam.k4)],
+        }
     else:
         raise TypeError(f"cannot save a {type(cam).__name__}; allowed: FovCamera, "
-                        "PinholeRadtanCamera")
+                        "PinholeRadtanCamera, EquidistantCamera")
     Path(path).write_text(yaml.safe_dump(doc, sort_keys=False))
 
 
@@ -84,7 +102,7 @@ def load_camera_calibration(path: str | Path) -> CameraCalibration:
     except OSError as exc:
         raise ScenarioError(f"cannot read the camera file ({exc.strerror})", file=file) from exc
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.safe_load(strip_opencv_header(text))
     except yaml.YAMLError as exc:
         raise ScenarioError(f"not valid YAML: {exc}", file=file) from exc
     if not isinstance(doc, dict):
@@ -93,6 +111,14 @@ def load_camera_calibration(path: str | Path) -> CameraCalibration:
     if "camera_model" in doc:
         return _load_euroc(doc, file)
     return CameraCalibration(camera=_load_own(doc, file))
+
+
+def strip_opencv_header(text: str) -> str:
+    """Drop OpenCV's ``%YAML:1.0`` directive (not valid YAML 1.1) so that PyYAML reads the rest."""
+    first, sep, rest = text.partition("\n")
+    if first.strip().startswith("%YAML:"):
+        return rest
+    return text
 
 
 def _numbers(doc: dict, key: str, n: int, file: str, what: str, prefix: str = "") -> list[float]:
@@ -138,6 +164,9 @@ def _load_own(doc: dict, file: str) -> Camera:
             raise ScenarioError(f"expected omega in rad, 0 <= omega < pi, got {omega!r}",
                                 file=file, key="omega")
         return FovCamera(width, height, fx, fy, cx, cy, float(omega))
+    if model == "equidistant":
+        coeffs = _numbers(doc, "distortion", 4, file, "[k1, k2, k3, k4]")
+        return EquidistantCamera(fx, fy, cx, cy, *coeffs, width, height)
     k1, k2, p1, p2 = _numbers(doc, "distortion", 4, file, "[k1, k2, p1, p2]")
     return PinholeRadtanCamera(fx, fy, cx, cy, k1, k2, p1, p2, width, height)
 
@@ -147,11 +176,12 @@ def _load_euroc(doc: dict, file: str) -> CameraCalibration:
         raise ScenarioError(f"{doc['camera_model']!r} is not supported; allowed: pinhole",
                             file=file, key="camera_model")
     dist_model = doc.get("distortion_model")
-    if dist_model != "radial-tangential":
-        raise ScenarioError(f"{dist_model!r} is not supported; allowed: radial-tangential",
-                            file=file, key="distortion_model")
+    if dist_model not in _DISTORTIONS:
+        raise ScenarioError(f"{dist_model!r} is not supported; allowed: "
+                            f"{', '.join(_DISTORTIONS)}", file=file, key="distortion_model")
     fx, fy, cx, cy = _numbers(doc, "intrinsics", 4, file, "[fu, fv, cu, cv] in px")
-    k1, k2, p1, p2 = _numbers(doc, "distortion_coefficients", 4, file, "[k1, k2, p1, p2]")
+    what = "[k1, k2, p1, p2]" if dist_model == "radial-tangential" else "[k1, k2, k3, k4]"
+    coeffs = _numbers(doc, "distortion_coefficients", 4, file, what)
     width, height = _numbers(doc, "resolution", 2, file, "[width, height] in px")
     if not (width.is_integer() and height.is_integer() and width > 0 and height > 0):
         raise ScenarioError(f"expected positive integers, got {doc['resolution']!r}", file=file,
@@ -159,7 +189,7 @@ def _load_euroc(doc: dict, file: str) -> CameraCalibration:
     if fx <= 0 or fy <= 0:
         raise ScenarioError(f"focal lengths must be positive, got fu={fx}, fv={fy}", file=file,
                             key="intrinsics")
-    camera = PinholeRadtanCamera(fx, fy, cx, cy, k1, k2, p1, p2, int(width), int(height))
+    camera = _DISTORTIONS[dist_model](fx, fy, cx, cy, *coeffs, int(width), int(height))
     T_BS = None
     if "T_BS" in doc:
         t = doc["T_BS"]

@@ -27,6 +27,16 @@ MOTOR_ANGLES_DEG: tuple[float, float, float, float] = (-45.0, -135.0, 135.0, 45.
 MOTOR_SPIN: tuple[int, int, int, int] = (1, -1, 1, -1)
 """+1 = counter-clockwise seen from above (M1, M3), -1 = clockwise (M2, M4)."""
 
+YAW_TORQUE_PER_THRUST_M = 0.005964552
+"""Rotor reaction torque about its axis per newton of thrust (Förster 2015). A rotor spinning
+counter-clockwise pushes the body clockwise: the yaw gear of thrust actuator i is
+``-MOTOR_SPIN[i] * YAW_TORQUE_PER_THRUST_M``."""
+
+
+def yaw_gear(torque_per_thrust_m: float = YAW_TORQUE_PER_THRUST_M) -> tuple[float, ...]:
+    """The yaw (6th) gear entry of thrust actuators M1..M4: reaction torque per newton."""
+    return tuple(-float(s) * torque_per_thrust_m for s in MOTOR_SPIN)
+
 
 @dataclass(frozen=True)
 class ContactSpec:
@@ -135,6 +145,4 @@ def vehicle_spec(name: str) -> VehicleSpec:
     try:
         return VEHICLE_SPECS[name]
     except KeyError:
-        raise ValueError(
-            f"unknown vehicle {name!r}; choose one of {', '.join(VEHICLES)}"
-        ) from None
+        raise ValueError(f"unknown vehicle {name!r}; choose one of {', '.join(VEHICLES)}") from None

@@ -3,7 +3,8 @@
 The model is named ``"cf"``, so once attached to a room every name gets the prefix ``cf/``:
 site ``cf/imu`` (body origin, X forward, Y left, Z up), sensors ``cf/gyro`` and ``cf/accel``,
 rotor sites ``cf/rotor1..4`` (firmware X numbering), thrust actuators ``cf/thrust1..4``
-(ctrl = thrust along the rotor axis in newtons) and the PAL camera ``cf/pal``.
+(ctrl = thrust along the rotor axis in newtons, with the rotor's reaction torque about that
+axis as the yaw gear, :func:`~nanoflie.models.specs.yaw_gear`) and the PAL camera ``cf/pal``.
 
 Mass and inertia are explicit on the base body (``inertial``), taken from the vehicle's
 :class:`~nanoflie.models.specs.VehicleSpec`; every visual geom is massless and does not
@@ -15,7 +16,13 @@ from __future__ import annotations
 import numpy as np
 from dm_control import mjcf
 
-from nanoflie.models.specs import MOTOR_ANGLES_DEG, MOTOR_SPIN, VehicleSpec, vehicle_spec
+from nanoflie.models.specs import (
+    MOTOR_ANGLES_DEG,
+    MOTOR_SPIN,
+    VehicleSpec,
+    vehicle_spec,
+    yaw_gear,
+)
 
 VISUAL_GROUP = 1
 COLLISION_GROUP = 3  # hidden in renders by default
@@ -179,10 +186,11 @@ def _add_instruments(root: mjcf.RootElement, base: mjcf.Element, spec: VehicleSp
     imu = base.add("site", name="imu", pos=(0, 0, 0), size=(0.002,), group=COLLISION_GROUP)
     root.sensor.add("gyro", name="gyro", site=imu)
     root.sensor.add("accelerometer", name="accel", site=imu)
+    gears = yaw_gear()
     for i, p in enumerate(spec.rotor_positions_B(), start=1):
         site = base.add("site", name=f"rotor{i}", pos=p, size=(0.002,), group=COLLISION_GROUP)
         root.actuator.add(
-            "general", name=f"thrust{i}", site=site, gear=(0, 0, 1, 0, 0, 0),
+            "general", name=f"thrust{i}", site=site, gear=(0, 0, 1, 0, 0, gears[i - 1]),
             ctrllimited=True, ctrlrange=(0.0, spec.thrust_max_n),
         )
     base.add("camera", name="pal", pos=spec.camera_pos_m, xyaxes=(0, -1, 0, 0, 0, 1),

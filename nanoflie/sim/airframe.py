@@ -20,17 +20,19 @@ import numpy as np
 
 from nanoflie.constants import GRAVITY_M_S2
 from nanoflie.messages import Battery as BatteryMsg
+from nanoflie.models.specs import MOTOR_SPIN
 from nanoflie.rng import RandomStreams
 from nanoflie.sim.aero import Disturbance, ground_effect_gain
 from nanoflie.sim.onboard_tick import V_PWM, V_RATIO, V_SCALE, V_VBAT, new_shared_state
-from nanoflie.sim.power import Battery
+from nanoflie.sim.power import Battery, resolve_motors
 from nanoflie.sim.world import ContactGate, World
 
 if TYPE_CHECKING:
     from nanoflie.sim.crazyflie import VehicleOptions
 
-# M1 and M3 spin CCW (reaction torque CW, -z); M2 and M4 spin CW.
-YAW_SIGN = (-1.0, 1.0, -1.0, 1.0)
+# M1 and M3 spin CCW (reaction torque CW, -z); M2 and M4 spin CW. The model's thrust actuators
+# carry the same yaw gear (nanoflie.models.specs.yaw_gear); it is set again here from the options.
+YAW_SIGN = tuple(-float(s) for s in MOTOR_SPIN)
 AERO_PERIOD_S = 0.01  # aero, battery and telemetry run at 100 Hz
 
 
@@ -58,7 +60,7 @@ class Airframe:
         self._aero_dt = self.dt * self.aero_div
         self.battery = Battery(options.battery, options.camera_powered)
         self.disturbance = Disturbance(options.disturbance, rngs.disturbance, self._aero_dt)
-        mo = options.motors
+        mo = resolve_motors(options.motors, options.model)  # the vehicle's own thrust curve
         if mo.imbalance:
             gains = 1.0 + mo.imbalance_std * rngs.vehicle.standard_normal(4)
             self.motor_gain = [float(g) for g in gains]

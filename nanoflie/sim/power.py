@@ -1,11 +1,19 @@
 """Rotor thrust from PWM and battery voltage, first-order motor lag, and the battery.
 
 Thrust curve: the per-motor static thrust as a cubic in the motor voltage
-v = vbat * PWM / 65535 (Bitcraze's legacy-prop fit, docs/facts.md "Thrust, motors and battery"),
-times ``thrust_scale``.
-The thesis vehicle (CF1, 7 mm motors, 25.5 g with the camera) hovers at about 90 % throttle
-with the payload and 95 % with the camera powered (fig. 7.2): ``thrust_scale`` is fixed so that
-the default ``crazyflie1_camera`` reproduces that (docs/calibration.md).
+v = vbat * PWM / 65535. Each vehicle model has its own calibration (``MotorOptions.curve``,
+docs/facts.md "Thrust, motors and battery"):
+
+- ``crazyflie1_camera`` (curve ``cubic``): Bitcraze's legacy-prop fit times ``thrust_scale``.
+  The thesis vehicle (CF1, 7 mm motors, 25.5 g with the camera) hovers at about 90 % throttle
+  with the payload and 95 % with the camera powered (fig. 7.2): ``thrust_scale`` is fixed so
+  that the default ``crazyflie1_camera`` reproduces that (docs/calibration.md).
+- ``crazyflie21`` (curve ``foerster2015``): Förster's per-motor fit in PWM,
+  F = 2.130295e-11 PWM^2 + 1.032633e-6 PWM + 5.48456e-4 N, taken to hold at the battery
+  voltage ``foerster_vref_v`` and rewritten as a curve in v, so that thrust still follows the
+  battery. A 29 g CF2.1 then hovers near 37,000 PWM (56 %).
+
+:func:`resolve_motors` turns ``curve`` into the concrete cubic the airframe runs.
 
 Battery: a 1-cell LiPo with an open-circuit voltage curve over the state of charge and an
 internal resistance. Motor electrical power follows momentum theory, P = c F^1.5 per rotor,
@@ -15,30 +23,72 @@ plus the electronics and, when powered, the camera and transmitter.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Literal
 
 from nanoflie.config import bounded
+from nanoflie.models.specs import YAW_TORQUE_PER_THRUST_M
 
 PWM_FULL = 65535.0
+
+FOERSTER_PWM_POLY: tuple[float, float, float] = (5.48456e-4, 1.032633e-6, 2.130295e-11)
+"""Förster 2015, per-motor static thrust in N: c0 + c1 PWM + c2 PWM^2 (PWM 0..65535)."""
+
+CurveName = Literal["vehicle", "cubic", "foerster2015"]
+VEHICLE_CURVES: dict[str, str] = {"crazyflie1_camera": "cubic", "crazyflie21": "foerster2015"}
+"""The calibration each vehicle model flies with when ``MotorOptions.curve`` is ``vehicle``."""
 
 
 @dataclass(frozen=True)
 class MotorOptions:
+    curve: CurveName = bounded(
+        "vehicle",
+        doc="thrust calibration; vehicle: crazyflie1_camera cubic, crazyflie21 foerster2015",
+    )
     thrust_poly: tuple[float, float, float, float] = (-0.014831, 0.047245, -0.018474, 0.005961)
     thrust_scale: float = bounded(0.42, 0.05, 5.0, "multiplies the CF2 legacy-prop curve")
+    foerster_vref_v: float = bounded(3.8, 3.0, 4.3, "battery voltage at which Förster's fit holds")
     lag: bool = True
     time_constant_s: float = bounded(0.072, 0.001, 1.0, "first-order motor lag (arXiv 2404.07837)")
-    torque_per_thrust_m: float = bounded(0.005964552, 0.0, 0.05, "yaw torque / thrust (Förster)")
+    torque_per_thrust_m: float = bounded(
+        YAW_TORQUE_PER_THRUST_M, 0.0, 0.05, "yaw torque / thrust (Förster)"
+    )
     imbalance: bool = True
     imbalance_std: float = bounded(0.015, 0.0, 0.2, "relative std of per-motor thrust gain")
     omega_per_pwm: float = 0.04076521  # rad/s per PWM count (Förster 2015)
     omega_offset: float = 380.8359  # rad/s
 
 
+def foerster_poly(vref_v: float) -> tuple[float, float, float, float]:
+    """Förster's PWM fit as a cubic in v = vbat PWM / 65535 that matches it at ``vref_v``."""
+    c0, c1, c2 = FOERSTER_PWM_POLY
+    k = PWM_FULL / vref_v  # PWM per volt at the reference battery voltage
+    return (c0, c1 * k, c2 * k * k, 0.0)
+
+
+def resolve_motors(opts: MotorOptions, model: str) -> MotorOptions:
+    """``opts`` with the curve made concrete for vehicle ``model``: a ``cubic`` curve.
+
+    ``cubic`` (also ``vehicle`` on the thesis vehicle) comes back unchanged, the very same
+    object; ``foerster2015`` comes back as :func:`foerster_poly` with ``thrust_scale`` 1.
+    """
+    curve = VEHICLE_CURVES.get(model, "cubic") if opts.curve == "vehicle" else opts.curve
+    if curve == "cubic":
+        return opts
+    return replace(
+        opts, curve="cubic", thrust_poly=foerster_poly(opts.foerster_vref_v), thrust_scale=1.0
+    )
+
+
 def motor_thrust_n(pwm: float, vbat: float, opts: MotorOptions) -> float:
-    """Static thrust of one rotor in newtons (never negative)."""
+    """Static thrust of one rotor in newtons (never negative).
+
+    Pass ``resolve_motors(opts, model)``: a ``vehicle`` curve reads as ``cubic`` here.
+    """
     if pwm <= 0.0:
         return 0.0
+    if opts.curve == "foerster2015":
+        opts = resolve_motors(opts, "")
     v = vbat * pwm / PWM_FULL
     c0, c1, c2, c3 = opts.thrust_poly
     f = c0 + v * (c1 + v * (c2 + v * c3))

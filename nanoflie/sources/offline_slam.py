@@ -8,6 +8,14 @@ ATE after SE(3) and Sim(3) alignment (evo's ``-a`` and ``-as``).
 The rotation prior is the dataset's ``attitude0`` (the onboard estimate nanoflie records) or,
 for EuRoC, a Mahony filter run on ``imu0``. The scale comes from ``baro0`` (and ``baro_ref0``)
 when present, else from ``--scale``. Frames are interlaced PAL when the camera model is FOV.
+
+Preprocessing per camera (``--pal-checks``): the PAL corrupt-frame check and the airframe
+occlusion mask run on nanoflie's own PAL recordings (FOV camera) and not on EuRoC or TUM-VI
+cameras (``auto``); ``on`` / ``off`` force the check.
+
+Failure is a result: ``metrics.json`` has ``estimator.status`` (``ok``, ``not_initialised``,
+``lost``), ``initialised``, ``lost_s`` and ``reason``, and frames rejected by reason; a status
+other than ``ok`` is printed on stderr, and a run that gave no pose exits 1.
 """
 
 from __future__ import annotations
@@ -18,6 +26,8 @@ import sys
 from pathlib import Path
 
 SCALES = ("auto", "baro", "fixed_baseline", "scene_depth")
+PAL_CHECKS = ("auto", "on", "off")
+NO_MOTION = "no motion, not initialised: the IMU shows a standstill over every frame"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,12 +38,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output folder (default: runs/slam-<dataset name>)")
     parser.add_argument("--scale", choices=SCALES, default="auto",
                         help="map scale: auto = baro when the dataset has one, else scene_depth")
+    parser.add_argument("--pal-checks", choices=PAL_CHECKS, default="auto",
+                        help="PAL corrupt-frame check: auto = on for nanoflie's FOV (PAL) "
+                        "recordings, off for EuRoC / TUM-VI cameras")
+    parser.add_argument("--max-lost-s", type=float, default=2.0,
+                        help="a longer lost episode makes the outcome 'lost'")
     parser.add_argument("--seed", type=int, default=0, help="RANSAC seed")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
 
 
-def _attitudes(ds):
-    """(t (N,), q_WtoB (N, 4)) from attitude0, or a Mahony filter on imu0."""
+def _attitudes(ds, start=None):
+    """(t (N,), q_WtoB (N, 4)) from attitude0, or a Mahony filter on imu0.
+
+    With ``start`` (an IMU standstill, vislam/imu_init.py) the filter starts at the attitude
+    gravity gives and the gyro bias of the standstill is removed; without one it starts level.
+    """
     import numpy as np
 
     from nanoflie.errors import ScenarioError
@@ -46,17 +65,43 @@ def _attitudes(ds):
                             file=str(ds.root))
     f = MahonyFilter()
     t = ds.imu.t
-    g = np.degrees(ds.imu.gyro_B_rad_s)
+    bias = np.zeros(3) if start is None else start.gyro_bias_rad_s
+    g = np.degrees(ds.imu.gyro_B_rad_s - bias)
     a = ds.imu.acc_B_m_s2
     q = np.empty((len(t), 4))
+    if start is not None:
+        f.reset(tuple(float(x) for x in start.q_BtoW_wxyz))
     for k in range(len(t)):
         dt = t[k] - t[k - 1] if k else 0.0
-        if k == 0:  # start level with the first accelerometer reading
+        if k == 0 and start is None:  # start level with the first accelerometer reading
             for _ in range(200):
                 f.update(0.0, 0.0, 0.0, *a[0], 0.01)
         f.update(*g[k], *a[k], dt)
         q[k] = f.q_wxyz
     return t, q
+
+
+def _imu_start_block(ds, start, t_att, q_att) -> dict:
+    """The standstill, the attitude and bias it gave, and the tilt error 1 s in (vs the truth)."""
+    import numpy as np
+
+    from nanoflie.estimation.vislam.imu_init import tilt_error_deg
+    from nanoflie.geometry.rotation import quat_to_R
+
+    if start is None:
+        return {"standstill": False}
+    block: dict = {"standstill": True, "t0": start.t0, "t1": start.t1,
+                   "static_frac": float(start.static.mean()),
+                   "roll_pitch_deg": list(start.roll_pitch_deg),
+                   "gyro_bias_rad_s": start.gyro_bias_rad_s.tolist()}
+    gt = ds.groundtruth.traj if ds.groundtruth is not None else None
+    if gt is not None and len(gt) and len(t_att):
+        t1 = min(float(t_att[0]) + 1.0, float(gt.t[-1]), float(t_att[-1]))
+        i = int(np.argmin(np.abs(t_att - t1)))
+        j = int(np.argmin(np.abs(gt.t - t1)))
+        block["tilt_error_deg_1s"] = tilt_error_deg(quat_to_R(q_att[i]), quat_to_R(gt.q_wxyz[j]))
+        block["tilt_error_at_s"] = float(t_att[i] - t_att[0])
+    return block
 
 
 def _scale_method(args: argparse.Namespace, ds) -> str:
@@ -71,17 +116,30 @@ def _scale_method(args: argparse.Namespace, ds) -> str:
     return method
 
 
-def _slam_options(ds, method: str):
-    """SlamOptions for this dataset: the scale method and cam0's extrinsics when it has them."""
+def source_kind(camera) -> str:
+    """The preprocessing defaults' source kind of a camera model (preprocess.SOURCE_KINDS)."""
+    from nanoflie.geometry.camera_models import EquidistantCamera, FovCamera
+
+    if isinstance(camera, FovCamera):
+        return "pal"
+    return "tumvi" if isinstance(camera, EquidistantCamera) else "euroc"
+
+
+def _slam_options(ds, method: str, kind: str = "pal", pal_checks: str = "auto"):
+    """SlamOptions for this dataset: the scale method, the preprocessing defaults of its kind
+    of camera, and cam0's extrinsics when it has them."""
     import dataclasses
 
     import numpy as np
 
     from nanoflie.estimation.vislam.alignment import ScaleOptions
     from nanoflie.estimation.vislam.manager import SlamOptions
+    from nanoflie.estimation.vislam.preprocess import options_for_source
 
     base = SlamOptions()
-    changes: dict = {"scale": ScaleOptions(method=method), "use_frame_capture_time": True}
+    checks = None if pal_checks == "auto" else pal_checks == "on"
+    changes: dict = {"scale": ScaleOptions(method=method), "use_frame_capture_time": True,
+                     "preprocess": options_for_source(kind, base.preprocess, checks)}
     if ds.cam0_T_BS is not None:
         T = np.asarray(ds.cam0_T_BS, float)
         changes["R_CtoB"] = tuple(tuple(float(x) for x in row) for row in T[:3, :3])
@@ -104,14 +162,13 @@ def _baro_stream(ds) -> list:
     return baro
 
 
-def _feed_frames(slam, ds, frames, interlaced: bool) -> list:
+def _feed_frames(slam, ds, frames, interlaced: bool, t_att, q_att) -> list:
     """Feed the attitudes, baro readings and frames in time order; the poses the SLAM gave."""
     import cv2
 
     from nanoflie.errors import ScenarioError
     from nanoflie.messages import Attitude, CameraFrame
 
-    t_att, q_att = _attitudes(ds)
     baro = _baro_stream(ds)
     poses = []
     ia = ib = 0
@@ -170,22 +227,59 @@ def run(args: argparse.Namespace) -> int:
     camera = load_camera_yaml(args.camera) if args.camera else ds.camera()
     interlaced = isinstance(camera, FovCamera)
     method = _scale_method(args, ds)
-    opts = _slam_options(ds, method)
+    kind = source_kind(camera)
+    opts = _slam_options(ds, method, kind, args.pal_checks)
     slam = VisualInertialSlam(camera, opts, np.random.default_rng(args.seed))
     frames = ds.cam0.frames
     if args.max_frames:
         frames = frames[: args.max_frames]
+    start = None
+    if ds.imu is not None:
+        from nanoflie.estimation.vislam.imu_init import imu_start
+
+        start = imu_start(ds.imu.t, ds.imu.gyro_B_rad_s, ds.imu.acc_B_m_s2)
+        if start is not None:  # no first map from frames the IMU saw no motion between
+            imu_t = ds.imu.t
+            slam.motion_gate = lambda ta, tb: start.moving_between(imu_t, ta, tb)
+    t_att, q_att = _attitudes(ds, start)
     try:
-        poses = _feed_frames(slam, ds, frames, interlaced)
+        poses = _feed_frames(slam, ds, frames, interlaced, t_att, q_att)
     finally:
         slam.close()
     out = Path(args.out) if args.out else Path("runs") / f"slam-{Path(args.dataset).name}"
     out.mkdir(parents=True, exist_ok=True)
+    outcome = slam.status(args.max_lost_s)
+    if not outcome["initialised"] and start is not None and frames and not start.moving_between(
+            ds.imu.t, frames[0][0] * 1e-9, frames[-1][0] * 1e-9):
+        outcome["reason"] = NO_MOTION  # the documented outcome of a run that never moves
     metrics: dict = {"dataset": str(ds.root), "frames": len(frames), "poses": len(poses),
-                     "scale_method": method, "slam": slam.summary()}
+                     "missing_frames": ds.cam0.missing, "scale_method": method,
+                     "camera_kind": kind, "estimator": _estimator_block(outcome, slam),
+                     "imu_start": _imu_start_block(ds, start, t_att, q_att),
+                     "slam": slam.summary()}
     metrics = _write_results(out, ds, poses, metrics)
+    return _report(metrics, outcome, out)
+
+
+def _estimator_block(outcome: dict, slam) -> dict:
+    keys = ("status", "initialised", "lost_s", "reason", "t_initialised", "lost_total_s")
+    block = {"name": slam.name, **{k: outcome[k] for k in keys if k in outcome}}
+    block["rejected"] = slam.rejected()
+    return block
+
+
+def _report(metrics: dict, outcome: dict, out: Path) -> int:
+    """Print the result; the outcome on stderr when not ``ok``; 1 when there is no pose."""
     se3 = metrics.get("ate_se3", {}).get("rmse_cm")
     sim3 = metrics.get("ate_sim3", {}).get("rmse_cm")
-    print(f"{len(poses)} poses from {len(frames)} frames; ATE SE(3) {se3} cm, Sim(3) {sim3} cm; "
+    n, frames = metrics["poses"], metrics["frames"]
+    print(f"{n} poses from {frames} frames; ATE SE(3) {se3} cm, Sim(3) {sim3} cm; "
           f"wrote {out}")
+    if outcome["status"] != "ok":
+        print(f"nanoflie slam: estimator {outcome['status']}: {outcome.get('reason', '')}",
+              file=sys.stderr)
+    if n == 0:
+        print("nanoflie slam: no trajectory (0 poses); see estimator.status in "
+              f"{out / 'metrics.json'}", file=sys.stderr)
+        return 1
     return 0

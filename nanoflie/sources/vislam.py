@@ -72,6 +72,7 @@ class VislamFlightSource:
             world_gravity(ctx), ground_baro, clock,
         )  # fmt: skip
         self.before_start = 0  # hardware frames captured before start_s, not fed
+        self._slam_flying = False  # on the wall clock: the SLAM's poses reached the controller
         self.slam = self.pipeline.slam
         self.predictor = self.pipeline.predictor
         needs_mocap = vo.control_from == "mocap" or vo.bootstrap == "mocap"
@@ -104,9 +105,18 @@ class VislamFlightSource:
         mocap = self.mocap.advance(t) if self.mocap is not None else []
         if self.options.control_from == "mocap":
             return mocap
-        if self.pipeline.slam_state == "init" and self.options.bootstrap == "mocap":
+        if self.options.bootstrap == "mocap" and self._bootstrapping(out):
             return mocap
         return out
+
+    def _bootstrapping(self, out: list[PoseEstimate]) -> bool:
+        """Whether the mocap bootstrap still flies: until the SLAM has initialised, and on
+        the wall clock until its first pose reaches the controller (the first map's
+        optimisation may take longer than a pose may be old to be predicted from)."""
+        if self.pipeline.worker is None or self._slam_flying:
+            return self.pipeline.slam_state == "init"
+        self._slam_flying = bool(out) and self.pipeline.slam_state != "init"
+        return not self._slam_flying
 
     def _on_step(self, frame: CameraFrame, step: VislamStep) -> None:
         self.scoring.on_frame(frame, step)

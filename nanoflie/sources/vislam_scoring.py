@@ -72,10 +72,14 @@ class VislamScoring:
         return truth
 
     def camera_counts(self) -> dict[str, Any]:
-        """The camera's own counts (simulated: rendered, dropped_link), else frames received."""
+        """The camera's own counts (simulated: rendered, dropped_link), else frames received,
+        with the corrupt frames (against their truth in simulation)."""
         own = getattr(self._frames, "counts", None)
         counts = dict(own) if own is not None else {"received": self.received}
-        counts.update(self.corrupt)
+        if self._capture is not None:
+            counts.update(self.corrupt)
+        else:  # hardware frames carry no corruption truth: only what the SLAM rejected
+            counts["corrupt_detected"] = self.corrupt["corrupt_false_alarm"]
         return counts
 
     # --- the SLAM's accuracy ----------------------------------------------------------------

@@ -223,7 +223,7 @@ def test_yaml_reads_euroc_sensor_yaml(tmp_path) -> None:
          "allowed"),
         ("model: pinhole-radtan\nwidth: 7\nheight: 5\nintrinsics: [1, 2, 3, 4]\n", "distortion",
          "k1, k2, p1, p2"),
-        (EUROC_YAML.replace("radial-tangential", "equidistant"), "distortion_model",
+        (EUROC_YAML.replace("radial-tangential", "double-sphere"), "distortion_model",
          "radial-tangential"),
         (EUROC_YAML.replace("0.0, 0.0, 0.0, 1.0]", "0.0, 0.0, 1.0]"), "T_BS.data", "16"),
         (EUROC_YAML.replace("[752, 480]", "[752]"), "resolution", "width, height"),

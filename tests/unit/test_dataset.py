@@ -87,7 +87,6 @@ def test_malformed_files_name_the_file_and_line(tmp_path: Path) -> None:
         load_euroc(tmp_path)
     imu.unlink()
     (tmp_path / "mav0/cam0/data" / f"{T0}.png").unlink()
-    with pytest.raises(ScenarioError, match="1 listed images are missing"):
-        load_euroc(tmp_path)
+    assert load_euroc(tmp_path).cam0.missing == 1  # skipped with a warning, not refused
     with pytest.raises(ScenarioError, match="no such dataset"):
         load_euroc(tmp_path / "nowhere")

@@ -29,6 +29,7 @@ from nanoflie.models import (
     vehicle_rest_height,
     vehicle_spec,
 )
+from nanoflie.models.specs import MOTOR_SPIN, YAW_TORQUE_PER_THRUST_M
 from nanoflie.models.textures import TextureRecipe, generate_rgb, texture_png
 
 COMBOS = list(itertools.product(VEHICLES, ROOMS))
@@ -126,7 +127,9 @@ def test_sensors_and_thrust_actuators(vehicle):
         act = m.actuator(f"cf/thrust{i}")
         assert act.trntype == mujoco.mjtTrn.mjTRN_SITE
         assert act.trnid[0] == m.site(f"cf/rotor{i}").id
-        np.testing.assert_array_equal(act.gear, [0, 0, 1, 0, 0, 0])
+        # thrust along the rotor axis; yaw: the rotor's reaction torque (opposite its spin)
+        np.testing.assert_array_equal(act.gear[:5], [0, 0, 1, 0, 0])
+        assert act.gear[5] == pytest.approx(-MOTOR_SPIN[i - 1] * YAW_TORQUE_PER_THRUST_M)
         np.testing.assert_allclose(act.ctrlrange, [0.0, 0.3])
         assert m.actuator_ctrllimited[act.id]
 

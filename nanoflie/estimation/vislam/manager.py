@@ -41,6 +41,7 @@ from nanoflie.estimation.vislam.optimiser import (
     solve,
 )
 from nanoflie.estimation.vislam.preprocess import PreprocessOptions, Preprocessor
+from nanoflie.estimation.vislam.status import MAX_LOST_S, estimator_status
 from nanoflie.estimation.vislam.tracker import (
     Frame,
     Initialiser,
@@ -134,6 +135,10 @@ class VisualInertialSlam:
                        "out_of_order": 0}
         self.scale = None
         self.last_features = None
+        # (t_ref, t_cur) -> whether the IMU saw motion between them; None: no gate. A first
+        # map from two frames without motion between them is refused ("no_motion").
+        self.motion_gate = None
+        self.no_motion = 0
         self._offsets: deque[float] = deque()
         self._last_frame_t = -math.inf
         self._last_R: np.ndarray | None = None
@@ -244,6 +249,10 @@ class VisualInertialSlam:
         self.counts["init_attempts"] = self.initialiser.attempts
         st.ms["init"] = (time.perf_counter() - t0) * 1e3
         if res is None:
+            return []
+        if self.motion_gate is not None and not self.motion_gate(res.ref.t, res.cur.t):
+            self.no_motion += 1
+            st.state = "no_motion"
             return []
         o = self.options
         dz = None
@@ -410,11 +419,27 @@ class VisualInertialSlam:
         return PoseEstimate(t, p_W, q, self.name, True)
 
     # --- reporting --------------------------------------------------------------------------
+    def rejected(self) -> dict[str, int]:
+        """Frames that gave no pose before tracking, by reason (preprocessing's and ours)."""
+        out = dict(self.preprocess.rejected)
+        for reason in ("no_attitude", "out_of_order"):
+            if self.counts[reason]:
+                out[reason] = self.counts[reason]
+        if self.no_motion:
+            out["no_motion"] = self.no_motion
+        return out
+
+    def status(self, max_lost_s: float = MAX_LOST_S) -> dict:
+        """Initialised or not, the longest lost episode and the outcome (vislam/status.py)."""
+        return estimator_status(self.stats, self.counts, self.rejected(), max_lost_s)
+
     def summary(self) -> dict:
         """Counts, per-stage timing (ms) and per-frame means, JSON-serialisable."""
         stats = [s for s in self.stats if "total" in s.ms]
         out: dict = dict(self.counts)
         out["state"] = self.state
+        out["rejected"] = self.rejected()
+        out["outcome"] = self.status()
         out["landmarks"] = len(self.map.landmarks)
         out["culled"] = self.map.culled
         out["ba_runs"] = self.ba.runs

@@ -10,10 +10,16 @@
   newer field's neighbouring rows (``bilinear``: their mean; ``nearest``: the row below, or
   above at the last row), so the image shows one instant, the newer field's. ``none`` keeps
   the woven frame.
+* Per camera: the corrupt-frame (black-border) check and the vehicle occlusion mask belong to
+  nanoflie's PAL camera. :func:`options_for_source` gives the defaults per kind of source:
+  ``pal`` (nanoflie's rendered flights and recordings) keeps today's options, ``euroc`` and
+  ``tumvi`` (global-shutter cameras that fill the frame) turn both off. A rejected frame is
+  counted by reason in :attr:`Preprocessor.rejected`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
@@ -22,6 +28,8 @@ import numpy as np
 from nanoflie.config import bounded
 
 Rect = tuple[float, float, float, float]  # x0, y0, x1, y1 as fractions of width and height
+SourceKind = Literal["pal", "euroc", "tumvi"]
+SOURCE_KINDS: tuple[str, ...] = ("pal", "euroc", "tumvi")
 
 
 @dataclass(frozen=True)
@@ -98,6 +106,24 @@ def deinterlace(image: np.ndarray, method: str, older_parity: int) -> np.ndarray
     return out
 
 
+def options_for_source(kind: str, base: PreprocessOptions | None = None,
+                       pal_checks: bool | None = None) -> PreprocessOptions:
+    """``base`` (default: :class:`PreprocessOptions`) with the per-source defaults applied.
+
+    ``pal`` leaves ``base`` as it is. ``euroc`` and ``tumvi`` turn the corrupt-frame check off
+    and drop the occlusion rectangles of nanoflie's airframe. ``pal_checks`` (True / False)
+    overrides the corrupt-frame check for any kind.
+    """
+    if kind not in SOURCE_KINDS:
+        raise ValueError(f"unknown source kind {kind!r}; allowed: {', '.join(SOURCE_KINDS)}")
+    opts = base or PreprocessOptions()
+    if kind != "pal":
+        opts = dataclasses.replace(opts, reject_corrupt=False, occlusion=())
+    if pal_checks is not None:
+        opts = dataclasses.replace(opts, reject_corrupt=bool(pal_checks))
+    return opts
+
+
 class Preprocessor:
     """Applies :class:`PreprocessOptions` to frames and counts what it rejects."""
 
@@ -108,6 +134,7 @@ class Preprocessor:
         self.mask: np.ndarray | None = None
         self.frames = 0
         self.corrupt = 0
+        self.rejected: dict[str, int] = {}  # reason -> frames
 
     def _prepare(self, shape: tuple[int, int]) -> None:
         if self._shape != shape:
@@ -125,6 +152,7 @@ class Preprocessor:
         nonblack = count_nonblack(image, self._strips, opts.black_level_dn)
         if opts.reject_corrupt and nonblack > opts.max_nonblack_px:
             self.corrupt += 1
+            self.rejected["corrupt_border"] = self.rejected.get("corrupt_border", 0) + 1
             return PreprocessResult(None, True, nonblack)
         if interlaced:
             image = deinterlace(image, opts.deinterlace, 0 if opts.older_field == "even" else 1)
