@@ -400,5 +400,6 @@ def main_serve(args: Sequence[str] | argparse.Namespace) -> int:
           f"{stats.mocap_sent} mocap samples sent", flush=True)
     if stats.sensors is not None:
         print(f"sensor frames published {stats.sensors.published}, {stats.frames_dropped} "
-              f"dropped (renderer behind), render ms {stats.sensors.render_ms}", flush=True)
+              f"dropped (renderer behind), render ms {stats.sensors.render_ms}, capture to "
+              f"publication ms {stats.sensors.lag_ms}", flush=True)
     return 0

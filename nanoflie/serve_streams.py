@@ -20,11 +20,11 @@ that is later (counted as ``late``). When the render thread still has a frame wa
 next capture time the new frame is dropped (``dropped_busy``, summed in
 ``ServeStats.frames_dropped``); the render cost is in ``render_ms``.
 
-Render budget: a PAL field costs about a whole SLAM frame on a software renderer, and serve
-shares the machine with the flight that reads it. With ``older_field: auto`` (the default), when
-the scenario's SLAM rebuilds the older field's rows from the newer field
-(``slam.preprocess.deinterlace``), a frame is rendered once, at its capture time, both fields
-sampled from that render; ``render`` renders the older field at its own time, 20 ms earlier.
+Render budget: a PAL field costs about a SLAM frame, and serve shares the CPU with the flight.
+With ``older_field: auto`` (the default), when the scenario's SLAM rebuilds the older field from
+the newer one (``slam.preprocess.deinterlace``), a frame is rendered once, at its capture time;
+``render`` renders the older field at its own time, 20 ms earlier. ``lag_ms``: capture to
+publication, the drawn lag or, when later, the render's end (what a reader's lag then is).
 """
 
 from __future__ import annotations
@@ -75,6 +75,8 @@ class SensorStreamStats:
     late: int = 0
     max_late_ms: float = 0.0
     render_ms: dict[str, dict[str, float]] = field(default_factory=dict)  # p50, p95, max
+    # capture to publication, per stream (the drawn lag, or the render time when that is later)
+    lag_ms: dict[str, dict[str, float]] = field(default_factory=dict)
     render_errors: int = 0
     clients: dict[str, int] = field(default_factory=dict)
 
@@ -107,11 +109,7 @@ def _percentiles(ms: list[float]) -> dict[str, float]:
     if not ms:
         return {}
     a = np.asarray(ms)
-    return {
-        "p50": float(np.percentile(a, 50)),
-        "p95": float(np.percentile(a, 95)),
-        "max": float(a.max()),
-    }
+    return {"p50": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
 class _Renderer(threading.Thread):
@@ -173,9 +171,11 @@ class ServeSensors:
 
             self._pool = [mujoco.MjData(model) for _ in range(o.snapshots)]
         self._pool_lock = threading.Lock()
-        self._ready: list[tuple[float, str, Any]] = []  # (t_receive, stream, payload)
+        # (t_receive, stream, payload, t_capture)
+        self._ready: list[tuple[float, str, Any, float]] = []
         self._ready_lock = threading.Lock()
         self._render_ms: dict[str, list[float]] = {"video": [], "depth": []}
+        self._lag_ms: dict[str, list[float]] = {"video": [], "depth": []}
         self._counts = {"dropped_busy": 0, "dropped_link": 0, "late": 0, "render_errors": 0}
         self._rendered = {"video": 0, "depth": 0}
         self._published = {"video": 0, "depth": 0, "baro": 0}
@@ -401,7 +401,7 @@ class ServeSensors:
         if frame is None:
             self._counts["dropped_link"] += 1
             return
-        self._add_ready(frame.t_receive, "video", frame.image)
+        self._add_ready(frame.t_receive, "video", frame.image, frame.t_capture)
 
     def _tick_depth(self, t: float) -> None:
         o = self._kinect
@@ -434,11 +434,11 @@ class ServeSensors:
             self._give_back(snap)
         self._render_ms["depth"].append((time.perf_counter() - w0) * 1e3)
         self._rendered["depth"] += 1
-        self._add_ready(frame.t_receive, "depth", data)
+        self._add_ready(frame.t_receive, "depth", data, frame.t_capture)
 
-    def _add_ready(self, t_receive: float, stream: str, payload: Any) -> None:
+    def _add_ready(self, t_receive: float, stream: str, payload: Any, t_capture: float) -> None:
         with self._ready_lock:
-            self._ready.append((t_receive, stream, payload))
+            self._ready.append((t_receive, stream, payload, t_capture))
             self._ready.sort(key=lambda r: r[0])
 
     def _publish_arrived(self, t: float) -> None:
@@ -447,7 +447,8 @@ class ServeSensors:
             while n < len(self._ready) and self._ready[n][0] <= t:
                 n += 1
             due, self._ready[:n] = self._ready[:n], []
-        for t_rx, stream, payload in due:
+        for t_rx, stream, payload, t_capture in due:
+            self._lag_ms[stream].append((t - t_capture) * 1e3)
             late = t - t_rx
             if late > self.options.late_s:
                 self._counts["late"] += 1
@@ -495,6 +496,7 @@ class ServeSensors:
             late=c["late"],
             max_late_ms=self._max_late * 1e3,
             render_ms={k: _percentiles(v) for k, v in self._render_ms.items() if v},
+            lag_ms={k: _percentiles(v) for k, v in self._lag_ms.items() if v},
             render_errors=c["render_errors"],
             clients=clients,
         )

@@ -11,7 +11,8 @@ barometer, come from :class:`~nanoflie.ports.SensorStream` objects, simulated or
 On the wall clock (``clock`` given: the flight time now) the SLAM runs in a
 :class:`~nanoflie.sources.vislam_worker.SlamWorker` thread instead: :meth:`on_frame` only
 hands the frame over, :meth:`finished` collects the frames done, and their poses are due when
-they were ready (no modelled latency).
+they were ready (no modelled latency). The bundle adjustment then merges when it is done
+(``optimiser.mode: thread``) instead of after a fixed number of frames, which may wait.
 """
 
 from __future__ import annotations
@@ -106,6 +107,10 @@ class VislamPipeline:
         clock: Callable[[], float] | None = None,
     ) -> None:  # fmt: skip
         self.options = vo
+        if clock is not None and slam_options.optimiser.mode == "deterministic":
+            # on the wall clock the bundle adjustment merges when it is done (never waited for)
+            opt = dataclasses.replace(slam_options.optimiser, mode="thread")
+            slam_options = dataclasses.replace(slam_options, optimiser=opt)
         self.slam = VisualInertialSlam(intrinsics, slam_options, rng)
         self.worker: SlamWorker | None = None
         if clock is not None:

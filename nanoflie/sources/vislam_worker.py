@@ -10,6 +10,8 @@ frame's result stamped with the flight time it was ready (:class:`SlamResult`).
 
 Frames wait at most ``max_pending`` deep: when the SLAM falls behind, the oldest waiting frame
 is skipped (``dropped``), never the telemetry, so the newest frame is the next one processed.
+Before it takes a frame the worker feeds the SLAM all the telemetry waiting, also what arrived
+after the frame: the attitude at the frame's time is then interpolated, not extrapolated.
 """
 
 from __future__ import annotations
@@ -114,10 +116,16 @@ class SlamWorker:
                 if self._stop:
                     return
                 kind, item = self._items.popleft()
+                todo = [(kind, item)]
                 if kind == "frame":
                     self._frames_waiting -= 1
+                    todo = [x for x in self._items if x[0] != "frame"] + todo
+                    frames = [x for x in self._items if x[0] == "frame"]
+                    self._items.clear()
+                    self._items.extend(frames)
             try:
-                self._process(kind, item)
+                for kind, item in todo:
+                    self._process(kind, item)
             except BaseException as exc:  # handed to the loop by results()
                 self.error = exc
                 return

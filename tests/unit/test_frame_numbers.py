@@ -105,3 +105,19 @@ def test_the_worker_keeps_the_order_and_skips_the_oldest_waiting_frame():
     assert slam.fed == [0, att, 2]  # the telemetry is never skipped, and comes in order
     assert res[0].t_ready < res[1].t_ready and res[1].state == "tracking"
     assert worker.state == "tracking" and res[1].stats == 2
+
+
+def test_a_frame_is_processed_with_the_telemetry_that_arrived_while_it_waited():
+    slam = FakeSlam(frame_s=0.05)
+    worker = SlamWorker(slam, time.monotonic, time.perf_counter, max_pending=1)
+    try:
+        att = [Attitude(0.01 * k, np.array([1.0, 0, 0, 0]), 0.0, 0.0, 0.0) for k in range(3)]
+        worker.submit(_frame(0))
+        assert slam.started.wait(2.0)
+        worker.feed(att[:1])
+        worker.submit(_frame(1))
+        worker.feed(att[1:])  # after frame 1, before the worker takes it
+        _results(worker, 2)
+    finally:
+        worker.close()
+    assert slam.fed == [0, *att, 1]
