@@ -35,7 +35,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -48,6 +48,7 @@ from nanoflie.hardware.streams import (
     encode_depth_frame,
     encode_ground_baro,
 )
+from nanoflie.sources.kinect_options import kinect_rig_options
 from nanoflie.stream_servers import TcpFramePublisher, UdpPublisher, VideoHttpServer
 
 logger = logging.getLogger(__name__)
@@ -79,19 +80,6 @@ class SensorStreamStats:
     lag_ms: dict[str, dict[str, float]] = field(default_factory=dict)
     render_errors: int = 0
     clients: dict[str, int] = field(default_factory=dict)
-
-
-def kinect_rig_options(o: Any) -> Any:
-    """The :class:`KinectRigOptions` of ``pose_source.kinect`` ``o``, as its flight source uses."""
-    from nanoflie.sim.sensors.kinect import KinectRigOptions
-    from nanoflie.sources.kinect import scaled_intrinsics
-
-    noise = replace(
-        o.noise,
-        intrinsics=scaled_intrinsics(o),
-        window_px=max(1, (o.noise.window_px // o.downscale) | 1),
-    )
-    return KinectRigOptions(noise=noise, latency_s=o.lag_s, add_noise=o.add_noise)
 
 
 _AT_ONCE = object()  # the older field's place holder: rendered with the newer one

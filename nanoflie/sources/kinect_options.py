@@ -14,7 +14,7 @@ from nanoflie.config import bounded
 from nanoflie.errors import ScenarioError
 from nanoflie.estimation.kinect.tracker import KinectTrackerOptions
 from nanoflie.geometry.kinect_intrinsics import KinectIntrinsics
-from nanoflie.sim.sensors.kinect import KinectNoiseOptions
+from nanoflie.sim.sensors.kinect import KinectNoiseOptions, KinectRigOptions
 
 Mode = Literal["raw", "filtered", "both"]
 Control = Literal["raw", "filtered", "truth"]
@@ -122,3 +122,14 @@ def scaled_intrinsics(opts: KinectSourceOptions) -> KinectIntrinsics:
         cx=(base.cx + 0.5) / s - 0.5,
         cy=(base.cy + 0.5) / s - 0.5,
     )
+
+
+def kinect_rig_options(opts: KinectSourceOptions) -> KinectRigOptions:
+    """The rendered Kinect's options for ``pose_source.kinect``: at the source's resolution."""
+    s = opts.downscale
+    noise = replace(
+        opts.noise,
+        intrinsics=scaled_intrinsics(opts),
+        window_px=max(1, (opts.noise.window_px // s) | 1),
+    )
+    return KinectRigOptions(noise=noise, latency_s=opts.lag_s, add_noise=opts.add_noise)

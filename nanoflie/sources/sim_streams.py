@@ -21,8 +21,8 @@ import numpy as np
 from nanoflie.errors import ScenarioError
 from nanoflie.messages import Baro, CameraFrame, DepthFrame, PoseEstimate
 from nanoflie.sim.mocap import MocapOptions, MocapSource
-from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions
-from nanoflie.sources.kinect_options import KinectSourceOptions, scaled_intrinsics
+from nanoflie.sim.sensors.kinect import KinectRig
+from nanoflie.sources.kinect_options import KinectSourceOptions, kinect_rig_options
 from nanoflie.sources.kinect_world import CAMERA, clutter_mocap_ids, track_position
 from nanoflie.sources.streams import SourceStreams
 from nanoflie.sources.truth_log import TruthFn
@@ -70,10 +70,7 @@ class SimDepthStream:
     name = "kinect"
 
     def __init__(self, world: World, o: KinectSourceOptions, rng: np.random.Generator) -> None:
-        k = scaled_intrinsics(o)
-        s = o.downscale
-        noise = replace(o.noise, intrinsics=k, window_px=max(1, (o.noise.window_px // s) | 1))
-        rig_opts = KinectRigOptions(noise=noise, latency_s=o.lag_s, add_noise=o.add_noise)
+        rig_opts = kinect_rig_options(o)
         self.rig = KinectRig(world.model, CAMERA, rig_opts, rng)
         self._data = world.data
         ids = clutter_mocap_ids(world.model, len(o.clutter))
