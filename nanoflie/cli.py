@@ -10,6 +10,7 @@ import argparse
 import importlib
 import json
 import logging
+import math
 import sys
 import traceback
 from pathlib import Path
@@ -85,6 +86,11 @@ def _add_fly(sub) -> None:
     )
     f.add_argument("--rerun-spawn", action="store_true", help="stream to a live rerun viewer")
     f.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    f.add_argument(
+        "--force",
+        action="store_true",
+        help="write into --out even when it holds files of another run (overwriting them)",
+    )
     f.add_argument("--quiet", action="store_true", help="no progress bar or table")
 
 
@@ -159,19 +165,24 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def cmd_fly(args) -> int:
-    from nanoflie.flight import fly
-    from nanoflie.outputs import estimator_failure, write_outputs
+    from nanoflie.config import check_out_dir
     from nanoflie.scenario import load_scenario
 
+    check_seed(args.seed)
+    check_duration(args.duration)
     sc = load_scenario(args.scenario, args.set)
-    if args.duration is not None and args.duration <= 0:
-        raise ScenarioError(f"--duration must be positive, got {args.duration}", key="--duration")
     seed = sc.seed if args.seed is None else args.seed
     if args.verbose:
         from nanoflie.config import to_dict
 
         log.info("scenario options: %s", json.dumps(to_dict(sc)))
     out = args.out or Path("runs") / f"{sc.name}-{seed}"
+    check_out_dir(out, force=args.force, same_run=lambda d: _is_run_of(d, sc.name, seed))
+    if args.rerun is not None:
+        check_out_dir(args.rerun.parent, force=True, flag="--rerun")
+    from nanoflie.flight import fly  # the heavy imports, once the input is known to be good
+    from nanoflie.outputs import estimator_failure, write_outputs
+
     total = sc.duration_s if args.duration is None else min(args.duration, sc.duration_s)
     observers = []
     if args.rerun is not None or args.rerun_spawn:
@@ -179,6 +190,7 @@ def cmd_fly(args) -> int:
         observers.append(rerun_observer(sc, seed, path=args.rerun, spawn=args.rerun_spawn))
     if args.vehicle is not None:
         fly_vehicle = _optional_feature("nanoflie.hil", "fly_vehicle", "--vehicle")
+
         def fly(sc, seed, duration_s, progress=None, observers=()):  # noqa: F811
             return fly_vehicle(sc, args.vehicle, seed, duration_s, progress, observers)
 
@@ -209,6 +221,24 @@ def cmd_fly(args) -> int:
     if failure:  # on stderr too, and in metrics.json (estimator.status, stable)
         print(f"nanoflie: {failure}", file=sys.stderr)
     return 0
+
+
+def _is_run_of(out: Path, scenario: str, seed: int) -> bool:
+    from nanoflie.outputs import is_run_of
+
+    return is_run_of(out, scenario, seed)
+
+
+def check_seed(seed: int | None, flag: str = "--seed") -> None:
+    """A seed numpy accepts: a non-negative integer (None: the scenario's)."""
+    if seed is not None and seed < 0:
+        raise ScenarioError(f"must be a non-negative integer, got {seed}", key=flag)
+
+
+def check_duration(duration: float | None, flag: str = "--duration") -> None:
+    """A finite, positive number of seconds (None: the whole mission)."""
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ScenarioError(f"must be a finite number of seconds > 0, got {duration}", key=flag)
 
 
 def _optional_feature(module: str, attr: str, flag: str):
@@ -251,6 +281,15 @@ def print_summary(m: dict, out: Path) -> None:
 def cmd_bench(args) -> int:
     from nanoflie.bench import run_benchmarks
 
+    check_duration(args.seconds, "--seconds")
+    if args.json is not None:
+        from nanoflie.config import check_out_dir
+
+        if args.json.is_dir():
+            raise ScenarioError(
+                "is a folder; allowed: a file name", file=str(args.json), key="--json"
+            )
+        check_out_dir(args.json.parent, force=True, flag="--json")
     results = run_benchmarks(args.which, physics_seconds=args.seconds)
     text = json.dumps(results, indent=2)
     if args.json:

@@ -6,22 +6,115 @@ what is allowed when anything is off: an unknown key, a wrong type, a value out 
 not among the allowed choices.
 
 Bounds are declared on the field: ``field(default=1.0, metadata={"min": 0.0, "max": 5.0})``.
+
+Input is echoed in messages through :func:`short_repr` (bounded in size however large or
+deeply shared the value is), and YAML files are read with :func:`read_yaml_file`, which refuses
+aliases before anything is expanded (a "billion laughs" file fails in milliseconds).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import itertools
 import math
+import os
+import reprlib
+import shutil
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+
+import yaml
 
 from nanoflie.errors import ScenarioError
 
 T = TypeVar("T")
 
 _HINTS: dict[type, dict[str, Any]] = {}
+
+
+MAX_REPR = 120  # characters of input quoted in a message
+MAX_YAML_BYTES = 1 << 20  # a scenario, sweep or camera file is a few KiB
+
+
+def _make_repr() -> reprlib.Repr:
+    r = reprlib.Repr()
+    r.maxlevel, r.maxlist, r.maxtuple, r.maxdict, r.maxset = 3, 4, 4, 4, 4
+    r.maxstring, r.maxother, r.maxlong = 100, 60, 40
+    return r
+
+
+_REPR = _make_repr()
+
+
+def short_repr(value: Any, limit: int = MAX_REPR) -> str:
+    """``repr(value)`` cut to about ``limit`` characters, without ever building the full text."""
+    text = _REPR.repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _short_key(key: str, limit: int = 80) -> str:
+    return key if len(key) <= limit else key[: limit - 3] + "..."
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with aliases (``*name``, ``<<: *name``) refused where they appear."""
+
+    def compose_node(self, parent, index):  # noqa: ANN001 (PyYAML's signature)
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise yaml.composer.ComposerError(
+                None, None, "YAML aliases (*name) are not allowed; write the value out", mark
+            )
+        return super().compose_node(parent, index)
+
+
+def read_text_file(path: str | Path, what: str = "file", max_bytes: int = MAX_YAML_BYTES) -> str:
+    """The UTF-8 text of a small input file, or a :class:`ScenarioError` naming it."""
+    p = Path(path)
+    if not p.is_file():
+        why = "is a directory" if p.is_dir() else "does not exist or is not a regular file"
+        raise ScenarioError(f"cannot read the {what}: it {why}", file=str(path))
+    try:
+        with p.open("rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise ScenarioError(f"cannot read the {what} ({exc.strerror})", file=str(path)) from exc
+    if len(data) > max_bytes:
+        raise ScenarioError(f"the {what} is larger than {max_bytes} bytes", file=str(path))
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"the {what} is not UTF-8 text (byte {exc.start}); is it a binary file?",
+            file=str(path),
+        ) from None
+
+
+def load_yaml(text: str, file: str | None = None) -> Any:
+    """Parse YAML ``text`` safely: no aliases, errors as :class:`ScenarioError` naming ``file``."""
+    if "\x00" in text:
+        raise ScenarioError("not valid YAML: a NUL byte (is it a binary file?)", file=file)
+    try:
+        return yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"not valid YAML: {_bounded_text(str(exc))}", file=file) from None
+    except (ValueError, OverflowError, RecursionError) as exc:  # e.g. a 5000-digit integer
+        raise ScenarioError(
+            f"not valid YAML (a value): {_bounded_text(str(exc))}", file=file
+        ) from None
+
+
+def read_yaml_file(path: str | Path, what: str = "file") -> Any:
+    """:func:`read_text_file` then :func:`load_yaml`."""
+    return load_yaml(read_text_file(path, what), file=str(path))
+
+
+def _bounded_text(text: str, limit: int = 400) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -58,12 +151,12 @@ def from_dict(cls: type[T], data: Any, *, file: str | None = None, key: str = ""
         )
     hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted((k for k in data if k not in fields), key=str)
     if unknown:
         raise ScenarioError(
-            f"unknown key '{unknown[0]}'; allowed: {', '.join(sorted(fields))}",
+            f"unknown key {short_repr(unknown[0])}; allowed: {', '.join(sorted(fields))}",
             file=file,
-            key=_join(key, str(unknown[0])),
+            key=_short_key(_join(key, str(unknown[0]))),
         )
     kwargs = {}
     for name, value in data.items():
@@ -72,7 +165,7 @@ def from_dict(cls: type[T], data: Any, *, file: str | None = None, key: str = ""
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
-        raise ScenarioError(str(exc), file=file, key=key or None) from exc
+        raise ScenarioError(_bounded_text(str(exc)), file=file, key=key or None) from exc
 
 
 def _join(prefix: str, name: str) -> str:
@@ -93,7 +186,7 @@ def _convert_union(
             return _convert(arg, value, meta, file=file, key=key)
         except ScenarioError:
             continue
-    raise ScenarioError(f"value {value!r} does not match {tp}", file=file, key=key)
+    raise ScenarioError(f"value {short_repr(value)} does not match {tp}", file=file, key=key)
 
 
 def _convert_sequence(
@@ -102,7 +195,7 @@ def _convert_sequence(
     """A tuple (fixed-length or ``tuple[T, ...]``) or a list, item by item."""
     origin, args = get_origin(tp), get_args(tp)
     if not isinstance(value, (list, tuple)):
-        raise ScenarioError(f"expected a list, got {value!r}", file=file, key=key)
+        raise ScenarioError(f"expected a list, got {short_repr(value)}", file=file, key=key)
     fixed = origin is tuple and args and args[-1] is not Ellipsis
     if fixed and len(args) != len(value):
         raise ScenarioError(f"expected {len(args)} values, got {len(value)}", file=file, key=key)
@@ -119,16 +212,23 @@ def _convert_number(
 ) -> int | float:
     """An int or float, finite and within the field's ``min`` .. ``max``; bools are refused."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"expected a number, got {value!r}", file=file, key=key)
-    if tp is int and not float(value).is_integer():
-        raise ScenarioError(f"expected an integer, got {value!r}", file=file, key=key)
-    number = tp(value)
+        raise ScenarioError(f"expected a number, got {short_repr(value)}", file=file, key=key)
+    if tp is int and isinstance(value, float) and not value.is_integer():
+        raise ScenarioError(f"expected an integer, got {short_repr(value)}", file=file, key=key)
+    try:
+        number = tp(value)
+        if isinstance(number, int):
+            float(number)  # larger than any float: out of every range
+    except OverflowError:
+        raise ScenarioError(f"{short_repr(value)} is out of range", file=file, key=key) from None
     if isinstance(number, float) and not math.isfinite(number):
-        raise ScenarioError(f"expected a finite number, got {value!r}", file=file, key=key)
+        raise ScenarioError(
+            f"expected a finite number, got {short_repr(value)}", file=file, key=key
+        )
     lo, hi = meta.get("min"), meta.get("max")
     if (lo is not None and number < lo) or (hi is not None and number > hi):
         raise ScenarioError(
-            f"{number} is out of range; allowed: {lo if lo is not None else '-inf'} .. "
+            f"{short_repr(number)} is out of range; allowed: {lo if lo is not None else '-inf'} .. "
             f"{hi if hi is not None else 'inf'}",
             file=file,
             key=key,
@@ -144,7 +244,9 @@ def _convert(tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, 
     if origin is Literal:
         if value not in args:
             allowed = ", ".join(repr(a) for a in args)
-            raise ScenarioError(f"{value!r} is not allowed; allowed: {allowed}", file=file, key=key)
+            raise ScenarioError(
+                f"{short_repr(value)} is not allowed; allowed: {allowed}", file=file, key=key
+            )
         return value
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, file=file, key=key)
@@ -152,23 +254,25 @@ def _convert(tp: Any, value: Any, meta: Mapping[str, Any], *, file: str | None, 
         return _convert_sequence(tp, value, meta, file=file, key=key)
     if origin is dict:
         if not isinstance(value, Mapping):
-            raise ScenarioError(f"expected a mapping, got {value!r}", file=file, key=key)
+            raise ScenarioError(f"expected a mapping, got {short_repr(value)}", file=file, key=key)
         vt = args[1] if args else Any
         return {
-            str(k): _convert(vt, v, meta, file=file, key=_join(key, str(k)))
+            str(k): _convert(vt, v, meta, file=file, key=_short_key(_join(key, str(k))))
             for k, v in value.items()
         }
     if tp is Any:
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ScenarioError(f"expected true or false, got {value!r}", file=file, key=key)
+            raise ScenarioError(
+                f"expected true or false, got {short_repr(value)}", file=file, key=key
+            )
         return value
     if tp in (int, float):
         return _convert_number(tp, value, meta, file=file, key=key)
     if tp is str:
         if not isinstance(value, str):
-            raise ScenarioError(f"expected a string, got {value!r}", file=file, key=key)
+            raise ScenarioError(f"expected a string, got {short_repr(value)}", file=file, key=key)
         return value
     raise ScenarioError(f"cannot load a value of type {tp}", file=file, key=key)
 
@@ -196,3 +300,93 @@ def set_path(tree: dict[str, Any], dotted: str, value: Any) -> None:
             raise ScenarioError(f"cannot set '{dotted}': '{part}' is not a mapping", key=dotted)
         node = child
     node[parts[-1]] = value
+
+
+# -- output folders --------------------------------------------------------------------------
+
+
+def check_out_dir(
+    out: Path,
+    *,
+    force: bool = False,
+    same_run: Callable[[Path], bool] | None = None,
+    flag: str = "--out",
+) -> None:
+    """Refuse, before any work starts, an output folder that cannot be written, or one that
+    holds files of another run (``same_run(out)`` is False) unless ``force``."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("is a file, not a folder; allowed: a folder", file=str(out), key=flag)
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ScenarioError(f"{existing} is a file, not a folder", file=str(out), key=flag)
+    if not _writable(existing):
+        raise ScenarioError(f"{existing} is not writable", file=str(out), key=flag)
+    if out.is_dir() and not force and any(out.iterdir()):
+        if same_run is None or not same_run(out):
+            raise ScenarioError(
+                "holds files of another run; allowed: an empty or new folder, the folder of an "
+                "earlier run of the same scenario and seed, or --force to overwrite",
+                file=str(out),
+                key=flag,
+            )
+
+
+def _writable(folder: Path) -> bool:
+    """Whether a file can be created in ``folder`` (a real probe: root ignores the mode bits
+    but not a read-only file system)."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    probe = folder / f".nanoflie-probe-{os.getpid()}"
+    try:
+        probe.touch(exist_ok=False)
+        probe.unlink()
+    except OSError:
+        return False
+    return True
+
+
+_STAGE_IDS = itertools.count()
+
+
+@contextlib.contextmanager
+def staged_dir(out: Path) -> Iterator[Path]:
+    """A temporary sibling of ``out`` to write into; on success its files replace ``out``'s
+    (the folder is renamed when ``out`` is new or empty), on an error it is removed. Where no
+    sibling can be made (a read-only parent), ``out`` itself is written."""
+    out = Path(out).resolve() if Path(out).is_symlink() else Path(out)
+    tmp = out.parent / f".{out.name}.part-{os.getpid()}-{next(_STAGE_IDS)}"
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp.mkdir()
+    except OSError:
+        out.mkdir(parents=True, exist_ok=True)
+        yield out
+        return
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _move_into(tmp, out)
+
+
+def _move_into(tmp: Path, out: Path) -> None:
+    """Rename ``tmp`` to ``out`` when that is new or empty, else move its entries over."""
+    with contextlib.suppress(OSError):  # a mount point, say: then entry by entry
+        if out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    for entry in sorted(tmp.iterdir()):
+        target = out / entry.name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        try:
+            os.replace(entry, target)
+        except OSError:  # another file system
+            shutil.move(str(entry), str(target))
+    tmp.rmdir()

@@ -18,6 +18,7 @@ motor lag as actuator dynamics (off by default: ctrl acts at once). Load it with
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -48,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from nanoflie.config import check_out_dir
+
+    _check_names(args.name, args.vehicle)
+    check_out_dir(args.out, force=True)  # a file, inside a file, or not writable
     path = export_model(args.name, args.out, vehicle=args.vehicle, motor_lag_s=args.motor_lag_s)
     print(f"wrote {path}", file=sys.stderr)
     return 0
@@ -61,29 +66,22 @@ def export_model(
     Raises :class:`~nanoflie.errors.ScenarioError` for an unknown name or vehicle, a negative
     lag or an ``out_dir`` that is a file.
     """
-    from dm_control import mjcf
-
-    if not motor_lag_s >= 0.0:
-        raise ScenarioError(f"--motor-lag-s must be >= 0 s, got {motor_lag_s}", key="--motor-lag-s")
+    if not (math.isfinite(motor_lag_s) and motor_lag_s >= 0.0):
+        raise ScenarioError(
+            f"--motor-lag-s must be a finite number >= 0 s, got {motor_lag_s}", key="--motor-lag-s"
+        )
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ScenarioError(f"--out {out_dir} is a file; give a folder", key="--out")
+    _check_names(name, vehicle)
+    from dm_control import mjcf
+
     if name in VEHICLES:
         root = vehicle_scene(name)
-    elif name in ROOMS:
-        if vehicle not in VEHICLES:
-            raise ScenarioError(
-                f"unknown vehicle {vehicle!r}; choose one of {', '.join(VEHICLES)}", key="--vehicle"
-            )
+    else:
         from nanoflie.models.world import build_world
 
         root = build_world(vehicle, name)
-    else:
-        raise ScenarioError(
-            f"unknown model {name!r}; choose a vehicle ({', '.join(VEHICLES)}) "
-            f"or a room ({', '.join(ROOMS)})",
-            key="NAME",
-        )
     root.model = name
     if motor_lag_s > 0.0:
         for act in root.find_all("actuator"):
@@ -92,6 +90,20 @@ def export_model(
     out_dir.mkdir(parents=True, exist_ok=True)
     mjcf.export_with_assets(root, str(out_dir), f"{name}.xml")
     return out_dir / f"{name}.xml"
+
+
+def _check_names(name: str, vehicle: str) -> None:
+    """``name`` a vehicle or a room, ``vehicle`` a vehicle (even where it is not used)."""
+    if vehicle not in VEHICLES:
+        raise ScenarioError(
+            f"unknown vehicle {vehicle!r}; choose one of {', '.join(VEHICLES)}", key="--vehicle"
+        )
+    if name not in VEHICLES and name not in ROOMS:
+        raise ScenarioError(
+            f"unknown model {name!r}; choose a vehicle ({', '.join(VEHICLES)}) "
+            f"or a room ({', '.join(ROOMS)})",
+            key="NAME",
+        )
 
 
 def vehicle_scene(name: str):

@@ -6,7 +6,7 @@ loop, controller, pose-loss failsafe, stability check and log as a simulated fli
 clock (:class:`~nanoflie.loop.WallClock`), the vehicle link (:class:`CflibLink`) and the
 ground-truth feed differ. Poses come from the scenario's pose source built on hardware
 streams: against ``nanoflie serve`` the mocap stream (port + 100) carries the scenario's
-rate, lag and noise, and the ground-truth stream (port + 101, the exact pose at 100 Hz) gives
+rate, lag and noise, and the ground-truth stream (port + 200, the exact pose at 100 Hz) gives
 the rows the metrics score. Without a truth stream (``HilOptions.truth_port = -1``, as with a
 real Crazyflie) the mocap poses are logged as the ground truth instead.
 
@@ -64,7 +64,7 @@ class HilOptions:
 
     mocap_host: str = ""  # empty: the udp:// URI's host, else 127.0.0.1
     mocap_port: int = bounded(0, 0, 65535, "0: the udp:// URI's port + 100")
-    truth_port: int = bounded(0, -1, 65535, "0: URI port + 101 for udp://; -1: no truth stream")
+    truth_port: int = bounded(0, -1, 65535, "0: URI port + 200 for udp://; -1: no truth stream")
     poll_s: float = bounded(0.001, 0.0002, 0.05, "loop sleep while waiting for poses")
     first_pose_timeout_s: float = bounded(5.0, 0.1, 120.0, "wait for the streams to start")
     land_speed_m_s: float = bounded(0.5, 0.0, 5.0, "descend after the mission; 0: cut at once")
@@ -325,7 +325,7 @@ def wait_for_streams(streams: HardwareStreams, link: CflibLink, timeout_s: float
     host, port = streams.addresses[missing]
     raise LinkError(
         f"no pose stream at udp {host}:{port} within {timeout_s} s; is `nanoflie serve` "
-        "running (it streams mocap on port + 100 and the ground truth on port + 101), or set "
+        "running (it streams mocap on port + 100 and the ground truth on port + 200), or set "
         "HilOptions.mocap_port / truth_port"
     )
 

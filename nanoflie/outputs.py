@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from nanoflie import figures
+from nanoflie.config import staged_dir
 from nanoflie.flight import FlightResult
 from nanoflie.metrics import StepEvent, ate, hover_metrics, to_jsonable, waypoint_metrics
 from nanoflie.trajectory import Trajectory, write_tum
@@ -164,16 +165,29 @@ def _mean_window(a: dict, f0: float, f1: float) -> float | None:
 
 
 def write_outputs(result: FlightResult, out_dir: Path, with_figures: bool = True) -> dict:
-    out_dir.mkdir(parents=True, exist_ok=True)
+    """Write the run folder; the files go to a temporary sibling first and replace those of
+    ``out_dir`` only once all are written (a failed or killed write leaves ``out_dir`` as it
+    was)."""
     metrics = compute_metrics(result)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
-    gt, est = trajectories(result)
-    write_tum(out_dir / "ground_truth.tum", gt)
-    write_tum(out_dir / "estimate.tum", est)
-    write_scenario(result.scenario, out_dir / "scenario.yaml")
-    if with_figures:
-        write_figures(result, out_dir, metrics)
+    with staged_dir(out_dir) as tmp:
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+        gt, est = trajectories(result)
+        write_tum(tmp / "ground_truth.tum", gt)
+        write_tum(tmp / "estimate.tum", est)
+        write_scenario(result.scenario, tmp / "scenario.yaml")
+        if with_figures:
+            write_figures(result, tmp, metrics)
     return metrics
+
+
+def is_run_of(out_dir: Path, scenario: str, seed: int) -> bool:
+    """Whether ``out_dir`` holds the outputs of a flight of ``scenario`` with ``seed`` (an
+    earlier run of the same flight, which may be overwritten without ``--force``)."""
+    try:
+        m = json.loads((Path(out_dir) / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(m, dict) and m.get("scenario") == scenario and m.get("seed") == seed
 
 
 def write_scenario(sc, path: Path) -> Path:

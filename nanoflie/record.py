@@ -13,14 +13,27 @@ Layout under ``DIR/mav0/`` (timestamps are integer nanoseconds of sim time)::
     attitude0/data.csv               onboard attitude telemetry as received (t of the message)
     depth0/data/<t_ns>.png, data.csv, sensor.yaml   Kinect depth, uint16 mm (if the world has
                                      a camera named ``kinect``)
+    scenario.yaml                    the scenario as flown (``nanoflie slam`` replays its
+                                     VI-SLAM start procedure)
+    recording.yaml                   the manifest: ``complete: false`` while recording, replaced
+                                     by ``complete: true`` and the row counts as the last write
 
 The recorder is a :class:`~nanoflie.sources.FlightObserver`: it renders and samples on its own
 schedule and never changes the flight.
+
+Crash-safe: every csv row (ground truth included) is flushed as it is written, and an image is
+written before its row, so a killed ``record`` leaves whole rows whose frames exist, and a
+manifest that says the recording is incomplete; :func:`nanoflie.dataset.load_euroc` then warns
+and keeps the prefix every stream covers. Recording into a folder that holds an earlier
+recording first deletes the files the recorder writes (nothing else); a ``mav0/`` that holds a
+dataset of someone else is refused unless ``force``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -28,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
+from nanoflie.dataset import RECORDING_MANIFEST, SCENARIO_FILE
 from nanoflie.errors import ScenarioError
 from nanoflie.sources import FlightContext, FlightObserver
 
@@ -39,11 +53,13 @@ def t_ns(t: float) -> int:
 
 
 class _Csv:
+    """A csv file written row by row; line-buffered, so each row reaches the file whole."""
+
     def __init__(self, path: Path, header: str):
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self.rows = 0
-        self._f = path.open("w")
+        self._f = path.open("w", buffering=1)
         self._f.write(header + "\n")
 
     def write(self, stamp: int, *values: Any) -> None:
@@ -59,9 +75,12 @@ class EurocRecorder(FlightObserver):
     """Writes the flight as a EuRoC-layout dataset under ``out/mav0``."""
 
     def __init__(self, out: str | Path, seed: int, *, camera_options=None, gt_hz: float = 250.0,
-                 kinect_hz: float = 30.0, video: bool = True, camera: bool = True):
+                 kinect_hz: float = 30.0, video: bool = True, camera: bool = True,
+                 force: bool = False):
         self.root = Path(out) / "mav0"
         self.seed = seed
+        self.force = force
+        self._prepared = False
         self.camera_options = camera_options
         self.gt_period = 1.0 / gt_hz
         self.kinect_period = 1.0 / kinect_hz
@@ -70,7 +89,6 @@ class EurocRecorder(FlightObserver):
         self.counts: dict[str, int] = {}
         self._csv: dict[str, _Csv] = {}
         self._due: dict[str, float] = {}
-        self._gt: list[tuple] = []
         self._cam = None
         self._rig = None
         self._writer = None
@@ -89,12 +107,19 @@ class EurocRecorder(FlightObserver):
         self.gt_period = max(1, round(self.gt_period / v.dt)) * v.dt  # on the physics grid
         self.imu_period = 1.0 / v.profile.rate_hz
         self._n = {"imu": 0, "gt": 0, "field": 0, "depth": 0}
+        self.prepare()
         self.root.mkdir(parents=True, exist_ok=True)
+        self._write_manifest({"complete": False})
+        from nanoflie.trajectory import _EUROC_HEADER
+
+        self._csv["groundtruth"] = _Csv(self.root / "state_groundtruth_estimate0/data.csv",
+                                        _EUROC_HEADER)
         self._csv["imu"] = _Csv(self.root / "imu0/data.csv",
                                 "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],"
                                 "w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],"
                                 "a_RS_S_z [m s^-2]")
         self._write_imu_yaml(yaml)
+        self._write_scenario_yaml(yaml, ctx)
         self._due["imu"] = self.dt  # the firmware tick at 0 has run one physics step later
         self._due["gt"] = 0.0
         self._csv["att"] = _Csv(self.root / "attitude0/data.csv",
@@ -111,6 +136,13 @@ class EurocRecorder(FlightObserver):
         if self.camera_enabled:
             self._start_camera(ctx, yaml)
         self._start_kinect(ctx, yaml)
+
+    def _write_scenario_yaml(self, yaml, ctx: FlightContext) -> None:
+        """The scenario as flown (overrides applied): `nanoflie slam` reads its start procedure."""
+        from nanoflie.config import to_dict
+
+        doc = to_dict(ctx.scenario)
+        (self.root / SCENARIO_FILE).write_text(yaml.safe_dump(doc, sort_keys=False))
 
     def _write_imu_yaml(self, yaml) -> None:
         o = self.vehicle.options.imu
@@ -218,7 +250,8 @@ class EurocRecorder(FlightObserver):
         bw = np.array(v.imu.gyro_bias, float)
         if v.calibrator.calibrated:
             bw = bw - np.asarray(v.calibrator.bias, float) / DEG_PER_RAD
-        self._gt.append((s.t, s.p_BinW, s.q_WtoB_wxyz, s.v_BinW, bw, np.array(v.imu.acc_bias)))
+        self._csv["groundtruth"].write(t_ns(s.t), *s.p_BinW, *s.q_WtoB_wxyz, *s.v_BinW, *bw,
+                                       *np.asarray(v.imu.acc_bias, float))
         self._n["gt"] += 1
         self._due["gt"] = self._n["gt"] * self.gt_period
 
@@ -290,24 +323,88 @@ class EurocRecorder(FlightObserver):
                                    message.pitch_deg, message.yaw_deg)
 
     def finish(self, result: Any) -> None:
-        from nanoflie.trajectory import EurocState, Trajectory, write_euroc_groundtruth
-
         for name, csv in self._csv.items():
             csv.close()
             self.counts[name] = csv.rows
-        if self._gt:
-            t, p, q, vel, bw, ba = (np.array(x) for x in zip(*self._gt, strict=True))
-            state = EurocState.from_trajectory(Trajectory(t, p, q), vel, bw, ba)
-            gt_dir = self.root / "state_groundtruth_estimate0"
-            gt_dir.mkdir(parents=True, exist_ok=True)
-            write_euroc_groundtruth(gt_dir / "data.csv", state)
-            self.counts["groundtruth"] = len(t)
         if self._writer is not None:
             self._writer.release()
         if self._cam is not None:
             self._cam.close()
         if self._rig is not None:
             self._rig.close()
+        if result is not None:  # None: the flight raised (or was interrupted) part-way
+            self._write_manifest({"complete": True, "duration_s": float(result.duration_s),
+                                  "stable": bool(result.stable),
+                                  "rows": {k: int(n) for k, n in sorted(self.counts.items())}})
+
+    # -- the folder -------------------------------------------------------------------------
+    def prepare(self) -> None:
+        """Make ``root`` ready: delete an earlier recording's files there, or refuse the folder.
+
+        Raises:
+            ScenarioError: ``root`` cannot be written, or it holds files but no recording of
+                ``nanoflie record`` (no manifest, no ``attitude0/``) and ``force`` is false.
+        """
+        if self._prepared:
+            return
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            if not os.access(self.root, os.W_OK | os.X_OK):
+                raise PermissionError(13, "Permission denied")
+        except OSError as exc:
+            raise ScenarioError(f"cannot write the dataset here ({exc.strerror})",
+                                file=str(self.root), key="--out") from None
+        self._prepared = True
+        if not any(self.root.iterdir()):
+            return
+        ours = (self.root / RECORDING_MANIFEST).exists() or (self.root / "attitude0").is_dir()
+        if not ours and not self.force:
+            self._prepared = False
+            raise ScenarioError("the folder holds a dataset that `nanoflie record` did not write "
+                                f"(no {RECORDING_MANIFEST}); choose another --out or delete it",
+                                file=str(self.root), key="--out")
+        clear_recording(self.root)
+
+    def _write_manifest(self, fields: dict) -> None:
+        import yaml
+
+        doc = {"recorder": "nanoflie record", "seed": int(self.seed), **fields}
+        path = self.root / RECORDING_MANIFEST
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
+        os.replace(tmp, path)  # atomic: the manifest is either the old or the new one
+
+
+_OWNED_FILES = (
+    "cam0/data.csv", "cam0/timing.csv", "cam0/sensor.yaml", "cam0/T_BS.yaml", "cam0/video.avi",
+    "imu0/data.csv", "imu0/sensor.yaml", "state_groundtruth_estimate0/data.csv",
+    "baro0/data.csv", "baro_ref0/data.csv", "attitude0/data.csv",
+    "depth0/data.csv", "depth0/sensor.yaml", RECORDING_MANIFEST, RECORDING_MANIFEST + ".tmp",
+    SCENARIO_FILE,
+)
+_OWNED_IMAGES = ("cam0/data", "depth0/data")
+_STAMP_PNG = re.compile(r"[0-9]+\.png")
+
+
+def clear_recording(root: Path) -> int:
+    """Delete the files ``nanoflie record`` writes under ``root`` (a ``mav0/``), and the folders
+    they leave empty; any other file stays. Returns the number of files deleted."""
+    gone = 0
+    for folder in _OWNED_IMAGES:
+        if (root / folder).is_dir():
+            for p in (root / folder).iterdir():
+                if _STAMP_PNG.fullmatch(p.name) and p.is_file():
+                    p.unlink()
+                    gone += 1
+    for name in _OWNED_FILES:
+        if (root / name).is_file():
+            (root / name).unlink()
+            gone += 1
+    folders = {str(Path(n).parent) for n in _OWNED_FILES} | set(_OWNED_IMAGES)
+    for folder in sorted(folders, key=len, reverse=True):  # data/ before its sensor folder
+        if folder != "." and (root / folder).is_dir() and not any((root / folder).iterdir()):
+            (root / folder).rmdir()
+    return gone
 
 
 def camera_T_BS(model, data, camera_name: str, body_id: int) -> np.ndarray:
@@ -335,16 +432,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override a scenario value")
     parser.add_argument("--clean", action="store_true", help="camera frames without artefacts")
     parser.add_argument("--no-video", action="store_true", help="skip cam0/video.avi")
+    parser.add_argument("--force", action="store_true",
+                        help="record even into a mav0/ that holds a dataset of someone else "
+                             "(its files of the recorder's layout are deleted)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
 
 def run(args: argparse.Namespace) -> int:
+    from nanoflie.cli import check_duration, check_seed
     from nanoflie.flight import fly
     from nanoflie.scenario import load_scenario
 
+    check_seed(args.seed)
+    check_duration(args.duration)
     sc = load_scenario(args.scenario, args.set)
-    if args.duration is not None and args.duration <= 0:
-        raise ScenarioError(f"--duration must be positive, got {args.duration}", key="--duration")
     seed = sc.seed if args.seed is None else args.seed
     if not sc.vehicle.camera_powered:  # even with --quiet: the dataset will have no cam0/
         print(f"warning: scenario {sc.name} has no camera (vehicle.camera_powered is false); "
@@ -355,7 +456,8 @@ def run(args: argparse.Namespace) -> int:
 
         camera_options = clean_options()
     rec = EurocRecorder(args.out, seed, camera_options=camera_options, video=not args.no_video,
-                        camera=sc.vehicle.camera_powered)
+                        camera=sc.vehicle.camera_powered, force=args.force)
+    rec.prepare()  # refuse a foreign folder before flying
     total = sc.duration_s if args.duration is None else min(args.duration, sc.duration_s)
     if args.quiet:
         result = fly(sc, seed=seed, duration_s=args.duration, observers=[rec])

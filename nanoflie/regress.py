@@ -183,23 +183,58 @@ def compare(
     return rows
 
 
+MAX_BASELINES_BYTES = 16 << 20
+
+
 def load_baselines(path: Path) -> dict:
+    """The baselines file, its shape checked (a malformed one names the file and the key)."""
+    from nanoflie.config import read_text_file, short_repr
+
     if not path.exists():
         return {"schema": BASELINES_SCHEMA, "tolerances": dict(DEFAULT_TOLERANCES), "suites": {}}
+    text = read_text_file(path, "baselines file", max_bytes=MAX_BASELINES_BYTES)
     try:
-        data = json.loads(path.read_text())
-    except ValueError as exc:
-        raise ScenarioError(f"invalid JSON: {exc}", file=str(path)) from exc
+        data = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise ScenarioError(f"invalid JSON: {short_repr(str(exc), 200)}", file=str(path)) from None
     if not isinstance(data, dict) or not isinstance(data.get("suites", {}), dict):
         raise ScenarioError("expected {schema, tolerances, suites}", file=str(path))
     tols = data.setdefault("tolerances", dict(DEFAULT_TOLERANCES))
+    if not isinstance(tols, dict):
+        raise ScenarioError("expected {glob: tolerance}", file=str(path), key="tolerances")
     for pattern, tol in tols.items():
-        if not isinstance(tol, dict) or set(tol) - {"abs", "rel"}:
+        if not isinstance(tol, dict) or set(tol) - {"abs", "rel"} or not all(
+            _is_number(v) and v >= 0 for v in tol.values()
+        ):
             raise ScenarioError(
-                'a tolerance is {"abs": number, "rel": number}', file=str(path), key=pattern
+                'a tolerance is {"abs": number >= 0, "rel": number >= 0}',
+                file=str(path),
+                key=pattern,
             )
-    data.setdefault("suites", {})
+    for suite, entries in data.setdefault("suites", {}).items():
+        _check_suite(entries, str(path), f"suites.{suite}")
     return data
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_suite(entries: Any, file: str, key: str) -> None:
+    """``{entry: {"spec": {...}, "metrics": {metric: number, bool or null}}}``."""
+    if not isinstance(entries, dict):
+        raise ScenarioError("expected {entry: {spec, metrics}}", file=file, key=key)
+    for name, record in entries.items():
+        metrics = record.get("metrics", {}) if isinstance(record, dict) else None
+        if not isinstance(metrics, dict):
+            raise ScenarioError("expected {spec, metrics}", file=file, key=f"{key}.{name}")
+        for metric, v in metrics.items():
+            if not (v is None or isinstance(v, bool) or _is_number(v)):
+                raise ScenarioError(
+                    "expected a number, true, false or null",
+                    file=file,
+                    key=f"{key}.{name}.metrics.{metric}",
+                )
 
 
 def _fmt(v: Any) -> str:
@@ -265,6 +300,20 @@ def add_arguments(p) -> None:
     )
 
 
+def _check_args(args, path: Path) -> None:
+    """What would otherwise fail only after flights: the overrides of every entry, and a
+    baselines file ``--update`` cannot write."""
+    from nanoflie.config import check_out_dir
+    from nanoflie.scenario import load_scenario
+
+    for entry in SUITES[args.suite]:
+        load_scenario(entry.scenario, tuple(entry.overrides) + tuple(args.set))
+    if path.is_dir():
+        raise ScenarioError("is a folder; allowed: a JSON file", file=str(path), key="--baselines")
+    if args.update:
+        check_out_dir(path.parent, force=True, flag="--baselines")
+
+
 def run(args) -> int:
     import time
 
@@ -274,11 +323,12 @@ def run(args) -> int:
         raise ScenarioError(f"unknown suite; allowed: {', '.join(SUITES)}", key="--suite")
     if args.jobs < 1:
         raise ScenarioError(f"--jobs must be at least 1, got {args.jobs}", key="--jobs")
+    path = args.baselines or default_baselines_path()
+    data = load_baselines(path)
+    _check_args(args, path)
     con = Console()
     if not con.is_terminal:
         con = Console(width=120)  # CI logs: room for the metric names
-    path = args.baselines or default_baselines_path()
-    data = load_baselines(path)
     tolerances = data["tolerances"]
     old_suite = data["suites"].get(args.suite, {})
     new_suite: dict[str, dict] = {}

@@ -80,6 +80,48 @@ def _read_json(path: Path) -> dict:
     return data
 
 
+_NUMBER = (int, float, type(None))
+# summary.json: what each row must hold for the sweep table and figure (key path, types).
+_ROW_KEYS = (
+    (("n",), _NUMBER),
+    (("stable_fraction",), _NUMBER),
+    *((("rmse_cm", a, "mean"), _NUMBER) for a in _AXES),
+    (("rmse_cm", "xyz", "std"), _NUMBER),
+    (("max_xyz_cm", "mean"), _NUMBER),
+    (("point",), dict),
+)
+
+
+def _read_summary(path: Path) -> dict:
+    """A sweep's ``summary.json``, its rows checked (a malformed one names the file and key)."""
+    data = _read_json(path)
+    axes, rows = data.get("axes") or [], data.get("rows") or []
+    if not isinstance(data.get("sweep") or {}, dict):
+        raise ScenarioError("expected a JSON object", file=str(path), key="sweep")
+    if not isinstance(axes, list) or not all(isinstance(a, str) for a in axes):
+        raise ScenarioError("expected a list of key paths", file=str(path), key="axes")
+    if not isinstance(rows, list):
+        raise ScenarioError("expected a list of rows", file=str(path), key="rows")
+    for i, row in enumerate(rows):
+        for keys, kinds in _ROW_KEYS:
+            node: Any = row
+            for k in keys:
+                node = node.get(k, _MISSING) if isinstance(node, dict) else _MISSING
+            if node is _MISSING or isinstance(node, bool) or not isinstance(node, kinds):
+                raise ScenarioError(
+                    "missing or not a number" if kinds is _NUMBER else "missing or not an object",
+                    file=str(path),
+                    key=f"rows[{i}]." + ".".join(keys),
+                )
+        missing = [a for a in axes if a not in row["point"]]
+        if missing:
+            raise ScenarioError("missing", file=str(path), key=f"rows[{i}].point.{missing[0]}")
+    return data
+
+
+_MISSING = object()
+
+
 def _scenario_of(run_dir: Path, name: str | None):
     """The run's scenario: ``scenario.yaml`` in the folder, else the bundled one by name."""
     from nanoflie.scenario import load_scenario
@@ -319,7 +361,7 @@ def build_html(runs: list[RunFolder], sweeps: list[SweepFolder], title: str) -> 
 def write_report(paths: list[Path], out: Path, title: str = "nanoflie report") -> Path:
     run_dirs, sweep_dirs = classify(paths)
     runs = [load_run(p) for p in run_dirs]
-    sweeps = [SweepFolder(p, _read_json(p / "summary.json")) for p in sweep_dirs]
+    sweeps = [SweepFolder(p, _read_summary(p / "summary.json")) for p in sweep_dirs]
     if out.suffix.lower() not in (".html", ".htm"):
         out = out / "report.html"
     out.parent.mkdir(parents=True, exist_ok=True)

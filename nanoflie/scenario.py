@@ -15,9 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-
-from nanoflie.config import bounded, from_dict, set_path
+from nanoflie.config import bounded, from_dict, load_yaml, read_yaml_file, set_path, short_repr
 from nanoflie.control.position import ThesisPidOptions
 from nanoflie.control.predictive import PredictiveOptions
 from nanoflie.errors import ScenarioError
@@ -84,7 +82,7 @@ class StabilityOptions:
 class Scenario:
     name: str
     description: str = ""
-    seed: int = 0
+    seed: int = bounded(0, 0, doc="random seed (non-negative)")
     vehicle: VehicleOptions = field(default_factory=VehicleOptions)
     world: WorldOptions = field(default_factory=WorldOptions)
     pose_source: PoseSourceOptions = field(default_factory=PoseSourceOptions)
@@ -114,7 +112,7 @@ def list_scenarios() -> list[str]:
 def resolve_path(name_or_path: str) -> Path:
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") and p.exists():
-        return p
+        return p  # a directory or an unreadable file is named when it is read
     candidate = scenario_dir() / f"{p.stem if p.suffix else name_or_path}.yaml"
     if candidate.exists():
         return candidate
@@ -127,21 +125,18 @@ def resolve_path(name_or_path: str) -> Path:
 def parse_override(text: str) -> tuple[str, Any]:
     """``key.path=value`` with the value parsed as YAML (numbers, lists, booleans)."""
     if "=" not in text:
-        raise ScenarioError(f"--set expects key.path=value, got {text!r}", key=text)
+        raise ScenarioError(f"--set expects key.path=value, got {short_repr(text)}", key=text[:80])
     key, raw = text.split("=", 1)
     try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"cannot parse value {raw!r}: {exc}", key=key) from exc
+        value = load_yaml(raw)
+    except ScenarioError as exc:
+        raise ScenarioError(f"cannot parse value {short_repr(raw)}: {exc}", key=key) from exc
     return key.strip(), value
 
 
 def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
     path = resolve_path(name_or_path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"invalid YAML: {exc}", file=str(path)) from exc
+    raw = read_yaml_file(path, "scenario file")
     if not isinstance(raw, dict):
         raise ScenarioError("a scenario must be a mapping", file=str(path))
     raw = copy.deepcopy(raw)
@@ -171,7 +166,9 @@ PAYLOAD_MODELS = ("crazyflie1_camera",)  # the models whose camera payload can c
 def validate(sc: Scenario, file: str | None = None) -> Scenario:
     """Check the cross-field rules of ``sc``; returns it, or raises :class:`ScenarioError`."""
     for rule in (
+        _name_is_a_folder_name,
         _mission_has_segments,
+        _outages_in_order,
         _physics_dt_divides_rate_loop,
         _telemetry_fits_its_tick,
         _payload_fits_the_model,
@@ -181,6 +178,39 @@ def validate(sc: Scenario, file: str | None = None) -> Scenario:
     ):
         rule(sc, file)
     return sc
+
+
+MAX_NAME = 100  # characters of a scenario name (it names the run folder)
+
+
+def _name_is_a_folder_name(sc: Scenario, file: str | None) -> None:
+    """The name becomes ``runs/<name>-<seed>/``: no path separators, no leading dot."""
+    name = sc.name
+    bad = (
+        not name
+        or len(name) > MAX_NAME
+        or name.startswith(".")
+        or any(c in name for c in "/\\")
+        or any(ord(c) < 32 or ord(c) == 127 for c in name)
+    )
+    if bad:
+        raise ScenarioError(
+            f"{short_repr(name)} cannot name a run folder; allowed: 1 .. {MAX_NAME} characters, "
+            "no '/', '\\' or control characters, not starting with '.'",
+            file=file,
+            key="name",
+        )
+
+
+def _outages_in_order(sc: Scenario, file: str | None) -> None:
+    for i, (t0, t1) in enumerate(sc.pose_source.mocap.outages_s):
+        if not 0.0 <= t0 < t1:
+            raise ScenarioError(
+                f"outage [{t0:g}, {t1:g}) is empty or reversed; allowed: [t0, t1) with "
+                "0 <= t0 < t1 (seconds of flight time)",
+                file=file,
+                key=f"pose_source.mocap.outages_s[{i}]",
+            )
 
 
 def _mission_has_segments(sc: Scenario, file: str | None) -> None:
@@ -301,7 +331,8 @@ def _vislam_camera(sc: Scenario, file: str | None) -> None:
     vo = sc.pose_source.vislam
     if vo.camera_name not in WORLD_CAMERAS:
         raise ScenarioError(
-            f"no camera {vo.camera_name!r} in the world; allowed: {', '.join(WORLD_CAMERAS)}",
+            f"no camera {short_repr(vo.camera_name)} in the world; allowed: "
+            f"{', '.join(WORLD_CAMERAS)}",
             file=file,
             key="pose_source.vislam.camera_name",
         )

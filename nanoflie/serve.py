@@ -7,7 +7,7 @@ clock (``step_until(elapsed)`` every ``tick_s``, holding the bridge's lock). It 
 the ground-truth pose as motion capture, with the scenario's mocap rate, lag, noise and
 dropouts, on UDP ``port + 100`` (the format is in :mod:`nanoflie.hardware.mocap`), and
 the exact ground truth (no lag, no noise) at :data:`TRUTH_HZ` in the same format on
-``port + 101`` (``--truth-port``), for clients that score a hardware-in-the-loop flight.
+``port + 200`` (``--truth-port``), for clients that score a hardware-in-the-loop flight.
 
 Usage::
 
@@ -373,6 +373,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_ports(ns: argparse.Namespace) -> None:
+    """``--port`` leaves room for the side streams (port + 100 .. port + 500); ``--seed`` >= 0."""
+    top = 65535 - max(PORT_OFFSETS.values())
+    if not 0 <= ns.port <= top:
+        raise ScenarioError(f"{ns.port} is out of range; allowed: 0 (a free port) .. {top}, so "
+                            f"that the side streams at port + {min(PORT_OFFSETS.values())} .. "
+                            f"+ {max(PORT_OFFSETS.values())} fit", key="--port")
+    for flag in ("mocap_port", "truth_port"):
+        value = getattr(ns, flag, None)
+        if value is not None and not 0 <= value <= 65535:
+            raise ScenarioError(f"{value} is out of range; allowed: 0 .. 65535",
+                                key="--" + flag.replace("_", "-"))
+    if getattr(ns, "seed", None) is not None and ns.seed < 0:
+        raise ScenarioError(f"must be a non-negative integer, got {ns.seed}", key="--seed")
+
+
 def main_serve(args: Sequence[str] | argparse.Namespace) -> int:
     """The ``nanoflie serve`` command: ``args`` is the argument list after ``serve`` (or a
     Namespace with the same fields). Returns the exit code."""
@@ -383,6 +399,7 @@ def main_serve(args: Sequence[str] | argparse.Namespace) -> int:
         ns = build_parser().parse_args(list(args))
     if ns.duration is not None and not (ns.duration > 0 and math.isfinite(ns.duration)):
         raise ScenarioError(f"--duration must be positive, got {ns.duration}", key="--duration")
+    check_ports(ns)
     sc = load_scenario(ns.scenario, getattr(ns, "set", []) or [])
 
     def ready(server: SimServer) -> None:

@@ -207,16 +207,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from nanoflie.cli import check_seed
+    from nanoflie.config import check_out_dir
     from nanoflie.scenario import load_scenario
 
-    sc = load_scenario(args.scenario, args.set)
+    check_seed(args.seed)
     if not 0.05 <= args.scale <= 4.0:
         raise ScenarioError(f"--scale must be in 0.05 .. 4, got {args.scale}", key="--scale")
+    if not math.isfinite(args.yaw_rate):
+        raise ScenarioError(f"--yaw-rate must be a finite number of deg/s, got {args.yaw_rate}",
+                            key="--yaw-rate")
     from nanoflie.sim.sensors.pal_corruption import KINDS
 
     if args.corruption is not None and args.corruption not in KINDS:
         raise ScenarioError(f"{args.corruption!r} is not allowed; allowed: {', '.join(KINDS)}",
                             key="--corruption")
+    check_out_dir(args.out, force=True)  # it rewrites its own PNGs
+    sc = load_scenario(args.scenario, args.set)
     seed = sc.seed if args.seed is None else args.seed
     print(f"rendering the sensors of {sc.name} (seed {seed}) into {args.out}/ ...",
           file=sys.stderr, flush=True)

@@ -125,15 +125,11 @@ def resolve_sweep_path(name_or_path: str | Path) -> Path:
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
-    import yaml
-
-    from nanoflie.config import from_dict
+    from nanoflie.config import from_dict, read_yaml_file
+    from nanoflie.scenario import _name_is_a_folder_name
 
     path = resolve_sweep_path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"invalid YAML: {exc}", file=str(path)) from exc
+    raw = read_yaml_file(path, "sweep file")  # no aliases, no binary or huge file
     if not isinstance(raw, dict):
         raise ScenarioError("a sweep file must be a mapping", file=str(path))
     raw.setdefault("name", path.stem)
@@ -145,6 +141,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
             raise ScenarioError("an axis needs at least one value", file=str(path), key=key)
     if not spec.seeds:
         raise ScenarioError("list at least one seed", file=str(path), key="seeds")
+    if any(seed < 0 for seed in spec.seeds):
+        raise ScenarioError(
+            f"seeds must be non-negative integers, got {min(spec.seeds)}",
+            file=str(path),
+            key="seeds",
+        )
+    _name_is_a_folder_name(spec, str(path))  # it names runs/<name>/, as a scenario's does
     scenario = Path(spec.scenario)
     if scenario.suffix in (".yaml", ".yml") and not scenario.is_absolute():
         beside = path.parent / scenario
@@ -353,6 +356,8 @@ def run(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
+    from nanoflie.config import check_out_dir
+
     if args.jobs < 1:
         raise ScenarioError(f"--jobs must be at least 1, got {args.jobs}", key="--jobs")
     con = Console()
@@ -360,6 +365,7 @@ def run(args) -> int:
         con = Console(width=120)  # logs: one line per cell
     spec = load_sweep(args.file)
     out = args.out or Path("runs") / spec.name
+    check_out_dir(out, force=True)  # a file, or not writable: before any cell is flown
     result = run_sweep(
         spec,
         out,

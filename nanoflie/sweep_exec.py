@@ -1,18 +1,52 @@
 """Run sweep cells (``scenario, seed, duration_s``) here, on a process pool or on Ray.
 
 Each cell is a pure function of its job, so the three executors give the same numbers; results
-come in completion order.
+come in completion order. Pool workers die with the sweep: a ``kill -9`` of the parent would
+otherwise leave them blocked forever on the pool's call queue (see :func:`die_with_parent`).
 """
 
 from __future__ import annotations
 
+import os
+import sys
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
 from nanoflie.errors import ScenarioError
 
-__all__ = ["execute", "ray_connect", "run_cell"]
+__all__ = ["die_with_parent", "execute", "ray_connect", "run_cell"]
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_PARENT_POLL_S = 0.5
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this process exit when ``parent_pid`` (the process that started it) dies.
+
+    A pool worker's initializer. On Linux the kernel sends SIGKILL at the parent's death
+    (``prctl(PR_SET_PDEATHSIG)``); everywhere, a daemon thread also checks every 0.5 s that the
+    parent is still ours (an orphan is re-parented, so ``getppid`` changes) and exits if not.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the polling thread below still covers it
+    if os.getppid() != parent_pid:  # the parent died before we got here
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(_PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="nanoflie-parent-watch", daemon=True).start()
 
 
 def run_cell(scenario: Any, seed: int, duration_s: float | None) -> dict:
@@ -51,7 +85,9 @@ def execute(
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=die_with_parent, initargs=(os.getpid(),)
+    ) as pool:
         futures = {pool.submit(run_cell, *job): i for i, job in enumerate(jobs)}
         try:
             for fut in as_completed(futures):

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nanoflie.config import short_repr
 from nanoflie.errors import NanoflieError, ScenarioError
 from nanoflie.geometry.rotation import slerp
 
@@ -121,17 +122,21 @@ def _parse_numbers(line: str, sep: str | None, n: int, path: Path, lineno: int, 
     parts = [s.strip() for s in (line.split(sep) if sep else line.split())]
     if len(parts) != n:
         raise ScenarioError(
-            f"line {lineno}: expected {n} numbers '{fmt}', got {len(parts)}: {line.strip()!r}",
+            f"line {lineno}: expected {n} numbers '{fmt}', got {len(parts)}: "
+            f"{short_repr(line.strip())}",
             file=str(path),
         )
     try:
         values = [float(s) for s in parts]
     except ValueError:
         raise ScenarioError(
-            f"line {lineno}: not a number in {line.strip()!r}; expected '{fmt}'", file=str(path)
+            f"line {lineno}: not a number in {short_repr(line.strip())}; expected '{fmt}'",
+            file=str(path),
         ) from None
     if not all(np.isfinite(values)):
-        raise ScenarioError(f"line {lineno}: NaN or inf in {line.strip()!r}", file=str(path))
+        raise ScenarioError(
+            f"line {lineno}: NaN or inf in {short_repr(line.strip())}", file=str(path)
+        )
     return parts, values
 
 
@@ -257,7 +262,7 @@ def read_euroc_groundtruth(path: PathLike) -> EurocState:
             stamp = int(parts[0])
         except ValueError:
             raise ScenarioError(
-                f"line {lineno}: timestamp {parts[0]!r} is not an integer in nanoseconds",
+                f"line {lineno}: timestamp {short_repr(parts[0])} is not an integer in nanoseconds",
                 file=str(path),
             ) from None
         if t_ns and stamp < t_ns[-1]:

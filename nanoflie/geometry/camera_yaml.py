@@ -16,6 +16,12 @@ radial-tangential`` (``distortion_coefficients: [k1, k2, p1, p2]``) or ``equidis
 ``resolution: [width, height]`` and ``T_BS: {rows: 4, cols: 4, data: [16 values]}``, the pose of
 the sensor in the body frame (p_B = T_BS p_S).
 
+Kalibr ``camchain.yaml`` (read only; TUM-VI ships one): one block per camera, ``cam0:``,
+``cam1:``, ... with ``camera_model: pinhole``, ``distortion_model`` (``equidistant`` or
+``radtan``), ``intrinsics: [fu, fv, pu, pv]``, ``distortion_coeffs`` (4 numbers),
+``resolution: [width, height]`` and ``T_cam_imu`` (4x4 nested lists, p_C = T_cam_imu p_I); the
+IMU is the body, so ``T_BS`` is its inverse. :func:`load_camera_calibration` reads ``cam0``.
+
 Anything malformed raises :class:`~nanoflie.errors.ScenarioError` naming the file, the key and
 what is allowed.
 """
@@ -30,6 +36,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nanoflie.config import load_yaml, read_text_file, short_repr
 from nanoflie.errors import ScenarioError
 from nanoflie.geometry.camera_models import (
     Camera,
@@ -97,19 +104,15 @@ def load_camera_yaml(path: str | Path) -> Camera:
 def load_camera_calibration(path: str | Path) -> CameraCalibration:
     """Like :func:`load_camera_yaml`, keeping EuRoC's ``T_BS`` and ``rate_hz`` when present."""
     file = str(path)
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ScenarioError(f"cannot read the camera file ({exc.strerror})", file=file) from exc
-    try:
-        doc = yaml.safe_load(strip_opencv_header(text))
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"not valid YAML: {exc}", file=file) from exc
+    text = read_text_file(path, "camera file")  # a binary or huge file is refused here
+    doc = load_yaml(strip_opencv_header(text), file=file)  # no YAML aliases
     if not isinstance(doc, dict):
         raise ScenarioError("expected a mapping with 'model' (nanoflie) or 'camera_model' "
                             "(EuRoC sensor.yaml)", file=file)
     if "camera_model" in doc:
         return _load_euroc(doc, file)
+    if isinstance(doc.get("cam0"), dict):
+        return load_camchain_block(doc, "cam0", file)
     return CameraCalibration(camera=_load_own(doc, file))
 
 
@@ -130,24 +133,24 @@ def _numbers(doc: dict, key: str, n: int, file: str, what: str, prefix: str = ""
         isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
     )
     if not ok:
-        raise ScenarioError(f"expected {what} ({n} finite numbers), got {value!r}", file=file,
-                            key=full_key)
+        raise ScenarioError(f"expected {what} ({n} finite numbers), got {short_repr(value)}",
+                            file=file, key=full_key)
     return [float(v) for v in value]
 
 
 def _size(doc: dict, key: str, file: str) -> int:
     value = doc.get(key)
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ScenarioError(f"expected a positive integer number of pixels, got {value!r}",
-                            file=file, key=key)
+        raise ScenarioError("expected a positive integer number of pixels, got "
+                            f"{short_repr(value)}", file=file, key=key)
     return value
 
 
 def _load_own(doc: dict, file: str) -> Camera:
     model = doc.get("model")
     if model not in MODELS:
-        raise ScenarioError(f"{model!r} is not allowed; allowed: {', '.join(MODELS)}", file=file,
-                            key="model")
+        raise ScenarioError(f"{short_repr(model)} is not allowed; allowed: {', '.join(MODELS)}",
+                            file=file, key="model")
     unknown = sorted(set(doc) - _OWN_KEYS[model])
     if unknown:
         raise ScenarioError(f"unknown key for model {model}; allowed: "
@@ -161,7 +164,7 @@ def _load_own(doc: dict, file: str) -> Camera:
         omega = doc.get("omega")
         if isinstance(omega, bool) or not isinstance(omega, (int, float)) or not (
                 0.0 <= omega < math.pi):
-            raise ScenarioError(f"expected omega in rad, 0 <= omega < pi, got {omega!r}",
+            raise ScenarioError(f"expected omega in rad, 0 <= omega < pi, got {short_repr(omega)}",
                                 file=file, key="omega")
         return FovCamera(width, height, fx, fy, cx, cy, float(omega))
     if model == "equidistant":
@@ -173,19 +176,19 @@ def _load_own(doc: dict, file: str) -> Camera:
 
 def _load_euroc(doc: dict, file: str) -> CameraCalibration:
     if doc["camera_model"] != "pinhole":
-        raise ScenarioError(f"{doc['camera_model']!r} is not supported; allowed: pinhole",
+        raise ScenarioError(f"{short_repr(doc['camera_model'])} is not supported; allowed: pinhole",
                             file=file, key="camera_model")
     dist_model = doc.get("distortion_model")
     if dist_model not in _DISTORTIONS:
-        raise ScenarioError(f"{dist_model!r} is not supported; allowed: "
+        raise ScenarioError(f"{short_repr(dist_model)} is not supported; allowed: "
                             f"{', '.join(_DISTORTIONS)}", file=file, key="distortion_model")
     fx, fy, cx, cy = _numbers(doc, "intrinsics", 4, file, "[fu, fv, cu, cv] in px")
     what = "[k1, k2, p1, p2]" if dist_model == "radial-tangential" else "[k1, k2, k3, k4]"
     coeffs = _numbers(doc, "distortion_coefficients", 4, file, what)
     width, height = _numbers(doc, "resolution", 2, file, "[width, height] in px")
     if not (width.is_integer() and height.is_integer() and width > 0 and height > 0):
-        raise ScenarioError(f"expected positive integers, got {doc['resolution']!r}", file=file,
-                            key="resolution")
+        raise ScenarioError(f"expected positive integers, got {short_repr(doc['resolution'])}",
+                            file=file, key="resolution")
     if fx <= 0 or fy <= 0:
         raise ScenarioError(f"focal lengths must be positive, got fu={fx}, fv={fy}", file=file,
                             key="intrinsics")
@@ -204,3 +207,47 @@ def _load_euroc(doc: dict, file: str) -> CameraCalibration:
     rate = doc.get("rate_hz")
     rate_hz = float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) else None
     return CameraCalibration(camera=camera, T_BS=T_BS, rate_hz=rate_hz)
+
+
+_KALIBR_DISTORTIONS = {"equidistant": "equidistant", "radtan": "radial-tangential",
+                       "radial-tangential": "radial-tangential"}
+
+
+def load_camchain_block(doc: dict, cam: str, file: str) -> CameraCalibration:
+    """Camera ``cam`` of a Kalibr ``camchain.yaml`` (parsed into ``doc``), with its T_BS."""
+    block = doc.get(cam)
+    if not isinstance(block, dict):
+        raise ScenarioError(f"no camera block {cam!r}; expected Kalibr's camchain.yaml with "
+                            "cam0:, cam1:, ...", file=file, key=cam)
+    dist = block.get("distortion_model")
+    if dist not in _KALIBR_DISTORTIONS:
+        raise ScenarioError(f"{short_repr(dist)} is not supported; allowed: equidistant, "
+                            "radtan", file=file, key=f"{cam}.distortion_model")
+    euroc = {"camera_model": block.get("camera_model"),
+             "distortion_model": _KALIBR_DISTORTIONS[dist],
+             "intrinsics": block.get("intrinsics"),
+             "distortion_coefficients": block.get("distortion_coeffs"),
+             "resolution": block.get("resolution")}
+    if "intrinsics" not in block or "distortion_coeffs" not in block:
+        missing = "intrinsics" if "intrinsics" not in block else "distortion_coeffs"
+        raise ScenarioError("missing", file=file, key=f"{cam}.{missing}")
+    camera = _load_euroc(euroc, file).camera
+    T_BS = None
+    if "T_cam_imu" in block:
+        rows = block["T_cam_imu"]
+        flat = [v for r in rows for v in r] if isinstance(rows, list) and all(
+            isinstance(r, list) for r in rows) else None
+        data = _numbers({"T_cam_imu": flat}, "T_cam_imu", 16, file,
+                        "4 rows of 4 numbers", f"{cam}.") if flat is not None else None
+        if data is None or len(rows) != 4:
+            raise ScenarioError(f"expected 4 rows of 4 numbers, got {short_repr(rows)}",
+                                file=file, key=f"{cam}.T_cam_imu")
+        T = np.array(data).reshape(4, 4)
+        if not np.allclose(T[3], [0, 0, 0, 1]):
+            raise ScenarioError(f"the last row must be [0, 0, 0, 1], got {T[3].tolist()}",
+                                file=file, key=f"{cam}.T_cam_imu")
+        R, t = T[:3, :3], T[:3, 3]
+        T_BS = np.eye(4)
+        T_BS[:3, :3] = R.T
+        T_BS[:3, 3] = -R.T @ t
+    return CameraCalibration(camera=camera, T_BS=T_BS)

@@ -3,20 +3,22 @@
 Ports
 -----
 Every side stream sits at a fixed offset from the CRTP port (:data:`PORT_OFFSETS`;
-:func:`side_ports` gives the ports for one server). With the default CRTP port 19850:
+:func:`side_ports` gives the ports for one server). Stream k sits at ``port + 100 * (k + 1)``
+(:data:`PORT_STRIDE`), so up to 100 servers on adjacent CRTP ports (a swarm on 19850, 19851,
+... as cflib scans them) use disjoint ports. With the default CRTP port 19850:
 
 ==========  ======  ====================================================================
 stream      offset  transport and format
 ==========  ======  ====================================================================
 mocap       +100    UDP, subscribe by sending any datagram (:mod:`nanoflie.hardware.mocap`)
-truth       +101    UDP, the same format, exact pose at 100 Hz
-video       +102    HTTP: ``/video.pgm`` (lossless PGM pipe) and ``/video.mjpg`` (MJPEG),
+truth       +200    UDP, the same format, exact pose at 100 Hz
+video       +300    HTTP: ``/video.pgm`` (lossless PGM pipe) and ``/video.mjpg`` (MJPEG),
                     both opened by ``cv2.VideoCapture(url)``; see :func:`encode_pgm_frame`
-depth       +103    TCP, framed depth images (below)
-baro        +104    UDP, the ground reference barometer, subscribe as for mocap (below)
+depth       +400    TCP, framed depth images (below)
+baro        +500    UDP, the ground reference barometer, subscribe as for mocap (below)
 ==========  ======  ====================================================================
 
-Depth frames (TCP, ``port + 103``)
+Depth frames (TCP, ``port + 400``)
 ----------------------------------
 The server sends each depth frame to every connected client as a 40-byte header and a
 payload, little-endian::
@@ -38,7 +40,7 @@ followed by ``nbytes`` of row-major pixels. A reader that meets bytes that are n
 header (bad magic, version, dtype, shape or length) skips to the next ``b"NFDP"``; a frame
 whose CRC does not match is dropped. :class:`DepthFrameParser` does both and counts them.
 
-Ground barometer (UDP, ``port + 104``)
+Ground barometer (UDP, ``port + 500``)
 --------------------------------------
 The static reference barometer on the floor (thesis sec. 6.6.5). A client subscribes by
 sending any datagram and renews at least every 5 s; each sample is one 40-byte datagram::
@@ -62,13 +64,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PORT_OFFSETS: dict[str, int] = {
-    "mocap": 100,
-    "truth": 101,
-    "video": 102,
-    "depth": 103,
-    "baro": 104,
-}
+PORT_STRIDE = 100  # stream k at port + PORT_STRIDE * (k + 1): adjacent servers never collide
+SIDE_STREAMS = ("mocap", "truth", "video", "depth", "baro")
+PORT_OFFSETS: dict[str, int] = {name: PORT_STRIDE * (k + 1) for k, name in enumerate(SIDE_STREAMS)}
 
 VIDEO_PATHS = {"pgm": "/video.pgm", "mjpeg": "/video.mjpg"}
 

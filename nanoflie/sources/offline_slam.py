@@ -13,6 +13,13 @@ Preprocessing per camera (``--pal-checks``): the PAL corrupt-frame check and the
 occlusion mask run on nanoflie's own PAL recordings (FOV camera) and not on EuRoC or TUM-VI
 cameras (``auto``); ``on`` / ``off`` force the check.
 
+Start procedure (``--scenario``): a recording of ``nanoflie record`` holds the scenario it flew
+(``mav0/scenario.yaml``); its ``pose_source.vislam`` start procedure is replayed as the online
+source runs it: no frame before ``start_s`` (the first keyframe on the ground), the scenario's
+SLAM options (``init.min_wait_s``: the second keyframe after the lift; the scale method), the
+anchor at the first ground-truth pose and the lift as the fixed baseline. ``--start-s`` and
+``--init-wait-s`` override it; ``--scenario none`` ignores it (the SLAM's defaults).
+
 Failure is a result: ``metrics.json`` has ``estimator.status`` (``ok``, ``not_initialised``,
 ``lost``), ``initialised``, ``lost_s`` and ``reason``, and frames rejected by reason; a status
 other than ``ok`` is printed on stderr, and a run that gave no pose exits 1.
@@ -41,10 +48,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pal-checks", choices=PAL_CHECKS, default="auto",
                         help="PAL corrupt-frame check: auto = on for nanoflie's FOV (PAL) "
                         "recordings, off for EuRoC / TUM-VI cameras")
+    parser.add_argument("--scenario", metavar="SCENARIO.yaml", default=None,
+                        help="the start procedure's scenario (default: the dataset's "
+                        "mav0/scenario.yaml when it has one; 'none': the SLAM's defaults)")
+    parser.add_argument("--start-s", type=float, default=None,
+                        help="feed no frame captured before this (default: the scenario's "
+                        "pose_source.vislam.start_s, else 0)")
+    parser.add_argument("--init-wait-s", type=float, default=None,
+                        help="the first map's second frame this long after the first at least "
+                        "(default: the scenario's slam.init.min_wait_s)")
     parser.add_argument("--max-lost-s", type=float, default=2.0,
                         help="a longer lost episode makes the outcome 'lost'")
     parser.add_argument("--seed", type=int, default=0, help="RANSAC seed")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
+    parser.add_argument("--force", action="store_true",
+                        help="write into --out even when it holds files of another run")
 
 
 def _attitudes(ds, start=None):
@@ -104,11 +122,16 @@ def _imu_start_block(ds, start, t_att, q_att) -> dict:
     return block
 
 
-def _scale_method(args: argparse.Namespace, ds) -> str:
-    """The ``--scale`` choice with ``auto`` resolved: baro when the dataset has baro0/."""
+def _scale_method(args: argparse.Namespace, ds, sc=None) -> str:
+    """The ``--scale`` choice with ``auto`` resolved: the scenario's method when there is one,
+    else baro when the dataset has baro0/."""
     from nanoflie.errors import ScenarioError
 
     method = args.scale
+    if method == "auto" and sc is not None:
+        method = sc.pose_source.vislam.slam.scale.method
+        if method == "baro" and ds.baro is None:
+            method = "scene_depth"
     if method == "auto":
         method = "baro" if ds.baro is not None else "scene_depth"
     if method == "baro" and ds.baro is None:
@@ -125,20 +148,45 @@ def source_kind(camera) -> str:
     return "tumvi" if isinstance(camera, EquidistantCamera) else "euroc"
 
 
-def _slam_options(ds, method: str, kind: str = "pal", pal_checks: str = "auto"):
-    """SlamOptions for this dataset: the scale method, the preprocessing defaults of its kind
-    of camera, and cam0's extrinsics when it has them."""
+def load_start_procedure(args: argparse.Namespace, ds):
+    """The scenario whose start procedure is replayed (``--scenario``), or None."""
+    from nanoflie.dataset import SCENARIO_FILE
+    from nanoflie.scenario import load_scenario
+
+    path = getattr(args, "scenario", None)
+    if path == "none":
+        return None
+    if path is None:
+        if not (ds.root / SCENARIO_FILE).is_file():
+            return None
+        path = str(ds.root / SCENARIO_FILE)
+    return load_scenario(path)
+
+
+def _slam_options(ds, method: str, kind: str = "pal", pal_checks: str = "auto", sc=None,
+                  init_wait_s: float | None = None):
+    """SlamOptions for this dataset: the scenario's (``sc``) with its start procedure, else
+    the defaults; the scale method, the preprocessing defaults of its kind of camera, and
+    cam0's extrinsics when it has them."""
     import dataclasses
 
     import numpy as np
 
-    from nanoflie.estimation.vislam.alignment import ScaleOptions
     from nanoflie.estimation.vislam.manager import SlamOptions
     from nanoflie.estimation.vislam.preprocess import options_for_source
+    from nanoflie.sources.vislam_pipeline import start_procedure_changes
 
-    base = SlamOptions()
+    base = SlamOptions() if sc is None else sc.pose_source.vislam.slam
+    if sc is not None:  # the anchor where the vehicle rests, as the online source has it
+        gt = ds.groundtruth.traj if ds.groundtruth is not None else None
+        p0 = gt.p[0] if gt is not None and len(gt) else None
+        base = dataclasses.replace(base, **start_procedure_changes(sc, p0))
+    if init_wait_s is not None:
+        base = dataclasses.replace(base, init=dataclasses.replace(base.init,
+                                                                  min_wait_s=init_wait_s))
     checks = None if pal_checks == "auto" else pal_checks == "on"
-    changes: dict = {"scale": ScaleOptions(method=method), "use_frame_capture_time": True,
+    changes: dict = {"scale": dataclasses.replace(base.scale, method=method),
+                     "use_frame_capture_time": True,
                      "preprocess": options_for_source(kind, base.preprocess, checks)}
     if ds.cam0_T_BS is not None:
         T = np.asarray(ds.cam0_T_BS, float)
@@ -221,16 +269,21 @@ def run(args: argparse.Namespace) -> int:
     from nanoflie.geometry.camera_models import FovCamera
     from nanoflie.geometry.camera_yaml import load_camera_yaml
 
+    out = _check_arguments(args)
     ds = load_euroc(args.dataset)
     if ds.cam0 is None or len(ds.cam0) == 0:
         raise ScenarioError("the dataset has no cam0 frames", file=str(ds.root))
     camera = load_camera_yaml(args.camera) if args.camera else ds.camera()
     interlaced = isinstance(camera, FovCamera)
-    method = _scale_method(args, ds)
+    sc = load_start_procedure(args, ds)
+    method = _scale_method(args, ds, sc)
     kind = source_kind(camera)
-    opts = _slam_options(ds, method, kind, args.pal_checks)
+    opts = _slam_options(ds, method, kind, args.pal_checks, sc, args.init_wait_s)
     slam = VisualInertialSlam(camera, opts, np.random.default_rng(args.seed))
-    frames = ds.cam0.frames
+    start_s = args.start_s
+    if start_s is None:
+        start_s = sc.pose_source.vislam.start_s if sc is not None else 0.0
+    frames = [f for f in ds.cam0.frames if f[0] * 1e-9 >= start_s]  # as the online source
     if args.max_frames:
         frames = frames[: args.max_frames]
     start = None
@@ -246,7 +299,6 @@ def run(args: argparse.Namespace) -> int:
         poses = _feed_frames(slam, ds, frames, interlaced, t_att, q_att)
     finally:
         slam.close()
-    out = Path(args.out) if args.out else Path("runs") / f"slam-{Path(args.dataset).name}"
     out.mkdir(parents=True, exist_ok=True)
     outcome = slam.status(args.max_lost_s)
     if not outcome["initialised"] and start is not None and frames and not start.moving_between(
@@ -254,11 +306,50 @@ def run(args: argparse.Namespace) -> int:
         outcome["reason"] = NO_MOTION  # the documented outcome of a run that never moves
     metrics: dict = {"dataset": str(ds.root), "frames": len(frames), "poses": len(poses),
                      "missing_frames": ds.cam0.missing, "scale_method": method,
-                     "camera_kind": kind, "estimator": _estimator_block(outcome, slam),
+                     "camera_kind": kind,
+                     "start_procedure": {"scenario": None if sc is None else sc.name,
+                                         "start_s": start_s,
+                                         "init_min_wait_s": opts.init.min_wait_s},
+                     "estimator": _estimator_block(outcome, slam),
                      "imu_start": _imu_start_block(ds, start, t_att, q_att),
                      "slam": slam.summary()}
     metrics = _write_results(out, ds, poses, metrics)
     return _report(metrics, outcome, out)
+
+
+def _check_arguments(args: argparse.Namespace) -> Path:
+    """Every argument checked before the work starts; the output folder (returned)."""
+    import math
+
+    from nanoflie.config import check_out_dir, read_text_file
+    from nanoflie.errors import ScenarioError
+
+    for flag, value in (("--seed", args.seed), ("--max-frames", args.max_frames)):
+        if value < 0:
+            raise ScenarioError(f"must be a non-negative integer, got {value}", key=flag)
+    for flag, value in (("--max-lost-s", args.max_lost_s),
+                        ("--start-s", getattr(args, "start_s", None)),
+                        ("--init-wait-s", getattr(args, "init_wait_s", None))):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise ScenarioError(f"must be a finite number >= 0, got {value}", key=flag)
+    scenario = getattr(args, "scenario", None)
+    if scenario not in (None, "none"):
+        read_text_file(scenario, "scenario file")
+    if args.camera:
+        read_text_file(args.camera, "camera file")  # a binary or missing file, named now
+    out = Path(args.out) if args.out else Path("runs") / f"slam-{Path(args.dataset).name}"
+    dataset = Path(args.dataset)
+
+    def same_run(folder: Path) -> bool:  # an earlier `slam` of the same dataset
+        try:
+            m = json.loads((folder / "metrics.json").read_text())
+        except (OSError, ValueError):
+            return False
+        roots = {str(dataset), str(dataset / "mav0")}
+        return isinstance(m, dict) and str(m.get("dataset")) in roots
+
+    check_out_dir(out, force=getattr(args, "force", False), same_run=same_run)
+    return out
 
 
 def _estimator_block(outcome: dict, slam) -> dict:

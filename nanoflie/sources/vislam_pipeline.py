@@ -58,15 +58,25 @@ def slam_options_for(ctx: FlightContext) -> SlamOptions:
         model = ctx.world.model
         cam_id = model.camera(vo.camera_name).id
         changes["p_CinB"] = tuple(float(x) for x in model.cam_pos[cam_id])
+    s = ctx.truth() if vo.anchor_to_start else None
+    changes.update(start_procedure_changes(sc, s[1] if s is not None and finite_truth(s) else None))
+    return dataclasses.replace(so, **changes)
+
+
+def start_procedure_changes(sc: Any, p0_BinW: Any = None) -> dict[str, Any]:
+    """The SlamOptions changes of the scenario's start procedure: the anchor (``p0_BinW``,
+    where the vehicle rests, else ``world.start_p``) and the lift as the fixed baseline.
+    ``nanoflie slam`` applies the same to a recording's ``scenario.yaml``."""
+    vo = sc.pose_source.vislam
+    changes: dict[str, Any] = {}
     if vo.anchor_to_start:  # where the vehicle is placed (held) before the flight starts
-        s = ctx.truth()
-        p0 = s[1] if finite_truth(s) else sc.world.start_p
+        p0 = sc.world.start_p if p0_BinW is None else p0_BinW
         changes["anchor_p_BinW"] = tuple(float(x) for x in p0)
         changes["anchor_yaw_deg"] = float(sc.world.start_yaw_deg)
     if vo.baseline_from_takeoff:
         lift = sc.mission.takeoff.height_m - float(sc.world.start_p[2])
-        changes["scale"] = dataclasses.replace(so.scale, baseline_m=max(lift, 0.05))
-    return dataclasses.replace(so, **changes)
+        changes["scale"] = dataclasses.replace(vo.slam.scale, baseline_m=max(lift, 0.05))
+    return changes
 
 
 def camera_intrinsics(frames: SensorStream, vo: VislamSourceOptions) -> Any:

@@ -17,24 +17,41 @@ SHORT_HOVER = [
 THESIS_MOCAP_RMSE_CM = 7.0  # Table 7.5, MoCap row
 
 
-def free_port_triple() -> int:
-    """A port p with p, p + 100 and p + 101 free on loopback (CRTP, mocap, truth)."""
-    rng = np.random.default_rng(os.getpid())
+def free_base_port(
+    count: int = 1,
+    streams: tuple[str, ...] = ("mocap", "truth"),
+    kinds: tuple[int, ...] = (socket.SOCK_DGRAM,),
+) -> int:
+    """A CRTP port p with p .. p + count - 1 and their ``streams`` ports free on loopback.
+
+    The side-stream ports follow :data:`nanoflie.hardware.streams.PORT_OFFSETS`; each port is
+    tried with every socket type in ``kinds`` (UDP only, unless a stream is TCP).
+    """
+    from nanoflie.hardware.streams import PORT_OFFSETS
+
+    offsets = (0, *(PORT_OFFSETS[name] for name in streams))
+    rng = np.random.default_rng(os.getpid() + 31 * count + len(streams))
     for _ in range(50):
         p = int(rng.integers(20000, 40000))
         socks = []
         try:
-            for q in (p, p + 100, p + 101):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", q))
+            for q in (p + i + off for i in range(count) for off in offsets):
+                for kind in kinds:
+                    s = socket.socket(socket.AF_INET, kind)
+                    socks.append(s)
+                    s.bind(("127.0.0.1", q))
             return p
         except OSError:
             continue
         finally:
             for s in socks:
                 s.close()
-    raise RuntimeError("no free port triple on loopback")
+    raise RuntimeError("no free port range on loopback")
+
+
+def free_port_triple() -> int:
+    """A port p with p and its mocap and truth ports free on loopback (CRTP, mocap, truth)."""
+    return free_base_port()
 
 
 def client_env(home: str) -> dict[str, str]:

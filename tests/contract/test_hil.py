@@ -1,7 +1,7 @@
 """Contract: the flight loop flies a served Crazyflie through cflib on the wall clock.
 
 A :class:`SimServer` (what ``nanoflie serve`` runs) steps hover_mocap in a thread of the test
-process on the standard ports (CRTP p, mocap p + 100, truth p + 101). The client is
+process on the standard ports (CRTP p, mocap p + 100, truth p + 200). The client is
 ``nanoflie fly --vehicle udp://...`` in its own process, as a user runs it. The mission is a
 short hover (a 70 s hover takes 70 s of wall time), so the RMSE bound is loose: it catches a
 loop that does not fly or does not hold the goal, not a small regression.
@@ -45,7 +45,7 @@ def test_stream_addresses_follow_the_uri():
     o = HilOptions()
     assert stream_addresses("udp://127.0.0.1:19850", o) == (
         ("127.0.0.1", 19950),
-        ("127.0.0.1", 19951),
+        ("127.0.0.1", 20050),
     )
     assert stream_addresses("udp://127.0.0.1:19850", HilOptions(truth_port=-1))[1] is None
     mocap, truth = stream_addresses("radio://0/80/2M", HilOptions(mocap_port=5000))

@@ -1,7 +1,7 @@
 """Contract: link faults in the loop with a served Crazyflie (``nanoflie fly --vehicle``).
 
 A :class:`SimServer` (what ``nanoflie serve`` runs) steps hover_mocap in a thread of the test
-process on the standard ports (CRTP p, mocap p + 100, truth p + 101).
+process on the standard ports (CRTP p, mocap p + 100, truth p + 200).
 - A client killed mid-flight (SIGKILL, no goodbye) leaves the served vehicle to the firmware's
   watchdog: level at 0.5 s, motors off at 2 s after the last setpoint.
 - No peer, or no pose stream: :func:`~nanoflie.hil.fly_vehicle` says which, promptly.
@@ -26,6 +26,7 @@ from hil_common import (  # noqa: E402
 
 from nanoflie.errors import LinkError  # noqa: E402
 from nanoflie.hardware.crazyflie import CflibOptions  # noqa: E402
+from nanoflie.hardware.streams import PORT_OFFSETS  # noqa: E402
 from nanoflie.hil import HilOptions, fly_vehicle  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
 
@@ -85,8 +86,9 @@ def test_missing_peer_or_pose_stream_is_a_clear_link_error(server, home, tmp_pat
     port = free_port_triple()  # nobody listens there
     with pytest.raises(LinkError, match="cannot connect"):
         fly_vehicle(sc, f"udp://127.0.0.1:{port}", options=HilOptions(cflib=cache))
-    quiet = HilOptions(cflib=cache, mocap_port=port + 100, first_pose_timeout_s=0.3)
-    with pytest.raises(LinkError, match=f"no pose stream at udp 127.0.0.1:{port + 100}"):
+    mocap_port = port + PORT_OFFSETS["mocap"]
+    quiet = HilOptions(cflib=cache, mocap_port=mocap_port, first_pose_timeout_s=0.3)
+    with pytest.raises(LinkError, match=f"no pose stream at udp 127.0.0.1:{mocap_port}"):
         fly_vehicle(sc, server.uri, options=quiet)
 
 

@@ -14,18 +14,16 @@ measured by hand).
 from __future__ import annotations
 
 import json
-import os
 import socket
 import subprocess
 import sys
 import threading
 
-import numpy as np
 import pytest
 
 pytest.importorskip("cflib.crtp")
 
-from hil_common import client_env  # noqa: E402
+from hil_common import client_env, free_base_port  # noqa: E402
 
 from nanoflie.hardware.streams import PORT_OFFSETS  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
@@ -44,31 +42,14 @@ KINECT = [
 RMSE_BOUND_CM = 15.0  # the in-process flights of these missions: about 6 (vislam), 4 (kinect)
 
 
-def free_base_port() -> int:
-    """A CRTP port p with every side stream's port (p + 100 ... p + 104) free on loopback."""
-    rng = np.random.default_rng(os.getpid() + 7)
-    offsets = (0, *PORT_OFFSETS.values())
-    for _ in range(50):
-        p = int(rng.integers(20000, 40000))
-        socks = []
-        try:
-            for off in offsets:
-                for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
-                    s = socket.socket(socket.AF_INET, kind)
-                    socks.append(s)
-                    s.bind(("127.0.0.1", p + off))
-            return p
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range on loopback")
+def free_all_streams_port() -> int:
+    """A CRTP port p with every side stream's port (PORT_OFFSETS) free on loopback."""
+    return free_base_port(1, tuple(PORT_OFFSETS), (socket.SOCK_DGRAM, socket.SOCK_STREAM))
 
 
 def served_flight(scenario: str, overrides: list[str], tmp_path) -> dict:
     """Serve ``scenario`` here, fly it from a ``nanoflie fly --vehicle`` process: its metrics."""
-    srv = SimServer(load_scenario(scenario, overrides), port=free_base_port()).start()
+    srv = SimServer(load_scenario(scenario, overrides), port=free_all_streams_port()).start()
     stop = threading.Event()
     thread = threading.Thread(target=srv.run, args=(stop,), daemon=True)
     thread.start()

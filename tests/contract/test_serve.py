@@ -22,11 +22,13 @@ cflib_crtp = pytest.importorskip("cflib.crtp")
 
 from cflib.crazyflie import Crazyflie  # noqa: E402
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
+from hil_common import free_base_port  # noqa: E402
 
 from nanoflie.constants import GRAVITY_M_S2  # noqa: E402
 from nanoflie.errors import LinkError, ScenarioError  # noqa: E402
 from nanoflie.hardware.crazyflie import CflibOptions, CflibVehicle  # noqa: E402
 from nanoflie.hardware.mocap import UdpMocapSource  # noqa: E402
+from nanoflie.hardware.streams import side_ports  # noqa: E402
 from nanoflie.messages import Attitude, Battery, ImuSample, Setpoint  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
 from nanoflie.serve import SimServer, main_serve, serve  # noqa: E402
@@ -229,6 +231,22 @@ def test_cflib_vehicle_telemetry_and_link_loss(tmp_path, record_property):
     with pytest.raises(LinkError):
         vehicle.send_setpoint(Setpoint(0.0, 0.0, 0.0, 0.0, 0))
     within(5.0, vehicle.close)
+
+
+def test_servers_on_adjacent_ports_bind_disjoint_streams():
+    """A swarm on consecutive CRTP ports (as cflib scans them): no side stream collides."""
+    base = free_base_port(count=2)
+    servers = []
+    try:
+        for port in (base, base + 1):
+            servers.append(SimServer(load_scenario("hover_mocap"), port=port).start())
+        for port, srv in zip((base, base + 1), servers, strict=True):
+            assert srv.uri.endswith(f":{port}")
+            assert srv.mocap_address[1] == side_ports(port)["mocap"]
+            assert srv.truth_address[1] == side_ports(port)["truth"]
+    finally:
+        for srv in servers:
+            srv.close()
 
 
 def test_main_serve_prints_the_uri_and_rejects_bad_input(capsys):

@@ -25,13 +25,22 @@ from nanoflie.hardware.streams import (
 
 def test_side_ports_follow_the_table():
     ports = side_ports(19850)
-    assert ports["mocap"] == 19950 and ports["truth"] == 19951
+    assert ports["mocap"] == 19950 and ports["truth"] == 20050 and ports["baro"] == 20350
     assert set(ports) == set(PORT_OFFSETS)
     assert len(set(ports.values())) == len(ports)
     assert set(side_ports(0).values()) == {0}  # port 0: every stream on a free port
-    assert video_url("127.0.0.1", 19952) == "http://127.0.0.1:19952/video.pgm"
+    assert video_url("127.0.0.1", 20150) == "http://127.0.0.1:20150/video.pgm"
     with pytest.raises(ValueError, match="allowed"):
         video_url("127.0.0.1", 1, "h264")
+
+
+def test_a_hundred_adjacent_servers_use_disjoint_ports():
+    """A swarm on consecutive CRTP ports (cflib scans 19850, 19851, ...): no port is shared."""
+    used: list[int] = []
+    for port in range(19850, 19950):
+        used += [port, *side_ports(port).values()]
+    assert len(set(used)) == len(used)
+    assert side_ports(19850)["truth"] != 19851 + PORT_OFFSETS["mocap"]  # the old +101 clash
 
 
 def test_pgm_frames_end_on_block_boundaries_and_decode_exactly():

@@ -8,6 +8,7 @@ here holds values in a dict and records setpoints, for tests.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -33,14 +34,25 @@ class LogVariable:
 
 @dataclass(frozen=True)
 class Parameter:
+    """One parameter. A write outside ``[lo, hi]``, or of NaN/inf, is refused by the peer
+    before ``set`` is called, as the firmware's range checks refuse it."""
+
     name: str
     ctype: str
     get: Callable[[], float]
     set: Callable[[float], None] | None  # None: read-only
+    lo: float = -math.inf
+    hi: float = math.inf
 
     def __post_init__(self) -> None:
         split_name(self.name)
         ctype_named(self.ctype)
+        if not self.lo <= self.hi:
+            raise ValueError(f"param {self.name}: range [{self.lo}, {self.hi}] is empty")
+
+    def accepts(self, value: float) -> bool:
+        """True if ``value`` is finite and within the range."""
+        return math.isfinite(value) and self.lo <= value <= self.hi
 
     @property
     def read_only(self) -> bool:
@@ -106,7 +118,8 @@ class FakeFirmware:
 
     ``log_values`` and ``param_values`` map full names to values; ``log_types`` and
     ``param_types`` give their C types (default float); names in ``read_only`` have no
-    setter. ``setter_calls`` records every (name, value) the peer wrote.
+    setter. ``param_ranges`` maps names to the (lo, hi) a write must respect.
+    ``setter_calls`` records every (name, value) the peer wrote.
     """
 
     log_values: dict[str, float] = field(default_factory=dict)
@@ -114,6 +127,7 @@ class FakeFirmware:
     param_values: dict[str, float] = field(default_factory=dict)
     param_types: dict[str, str] = field(default_factory=dict)
     read_only: frozenset[str] = frozenset()
+    param_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
     clock: Callable[[], float] = time.monotonic
     max_records: int = 10_000  # the newest setpoints and setter calls kept
 
@@ -152,6 +166,7 @@ class FakeFirmware:
                 self.param_types.get(n, "float"),
                 self._param_getter(n),
                 None if n in self.read_only else self._param_setter(n),
+                *self.param_ranges.get(n, (-math.inf, math.inf)),
             )
             for n in self.param_values
         ]

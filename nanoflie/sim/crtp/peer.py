@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from nanoflie.config import bounded, to_dict
 from nanoflie.errors import LinkError
 from nanoflie.sim.crtp.bridge import FirmwareBridge
-from nanoflie.sim.crtp.packets import ParseError, parse_packet
+from nanoflie.sim.crtp.packets import ParseError, Port, parse_packet
 from nanoflie.sim.crtp.service import Address, CrtpService, ServiceConfig
 from nanoflie.sim.crtp.throttle import LinkOptions, LinkShaper, LinkStats
 
@@ -289,7 +289,8 @@ class CrtpPeer:
                 svc.error("handler_exception", f"{data.hex()} from {addr}: {exc!r}")
                 return
             for reply_addr, datagram in replies:
-                self._shaper.submit(reply_addr, datagram, now, droppable=False)
+                kind = "control" if datagram[0] >> 4 == Port.LINKCTRL else "reply"
+                self._shaper.submit(reply_addr, datagram, now, droppable=False, kind=kind)
 
     def _run_timers(self, sock: socket.socket) -> None:
         now = time.monotonic()

@@ -9,6 +9,7 @@ has one. Anything malformed is counted by kind in ``errors`` and reported throug
 
 from __future__ import annotations
 
+import math
 import struct
 from collections import Counter
 from collections.abc import Callable
@@ -33,6 +34,7 @@ Reply = tuple[Address, bytes]
 
 LINK_MAGIC = b"Bitcraze Crazyflie"
 EACCES = 13
+ERANGE = 34
 SCAN_PROBE = b"\xff"
 
 # Log control commands (log.c).
@@ -281,14 +283,21 @@ class CrtpService:
             return [(Port.PARAM, 2, id_bytes + bytes((lb.ENOENT,)))]
         param, entry = self.params[var_id], self.param_toc.entries[var_id]
         value = unpack_value(entry.ctype, payload[width:])
-        # A write that does not take is answered with the value that stands, so a client
-        # waiting for the echo is released and learns the truth. (The firmware stays
-        # silent on a read-only write, which would stall cflib's param queue for good.)
+        # A write that does not take (read-only, NaN/inf, out of range, a setter that
+        # raised) is answered with the value that stands, so a client waiting for the echo
+        # is released and learns the truth: cflib stores the value a 2:2 reply carries and
+        # calls its callbacks with it. The firmware's [id, errno] reply cannot serve here:
+        # cflib decodes every 2:2 reply as a value, raises on the short packet and never
+        # releases its param queue; and it stays silent on a read-only write, which would
+        # stall the queue for good. Set-by-name (2:3) has a status byte and gets the errno.
+        # Unknown ids get the firmware's [id, ENOENT] reply above.
         if param.set is None:
             self.error("param_read_only", f"write to read-only param {param.name}")
             return [(Port.PARAM, 2, id_bytes + self._value_bytes(var_id))]
         if value is None:
             self.error("truncated", f"param write to {param.name} without a full value")
+            return [(Port.PARAM, 2, id_bytes + self._value_bytes(var_id))]
+        if self._refuse(param, value):  # answered with the value that stands, as above
             return [(Port.PARAM, 2, id_bytes + self._value_bytes(var_id))]
         try:
             param.set(value)
@@ -296,6 +305,18 @@ class CrtpService:
             self.error("param_setter", f"{param.name} = {value!r}: {exc!r}")
             return [(Port.PARAM, 2, id_bytes + self._value_bytes(var_id))]
         return [(Port.PARAM, 2, payload[: width + entry.ctype.size])]
+
+    def _refuse(self, param: Parameter, value: float) -> int:
+        """0 if ``param`` may take ``value``; else the errno (EINVAL for NaN/inf, ERANGE
+        outside its range), counted as ``param_rejected``. The value stays."""
+        if param.accepts(value):
+            return 0
+        err = lb.EINVAL if not math.isfinite(value) else ERANGE
+        self.error(
+            "param_rejected",
+            f"{param.name} = {value!r} refused: outside [{param.lo:g}, {param.hi:g}]",
+        )
+        return err
 
     def _param_misc(self, payload: bytes):
         if not payload:
@@ -343,6 +364,9 @@ class CrtpService:
             return [(Port.PARAM, 3, head + bytes((EACCES,)))]
         if value is None:
             return [(Port.PARAM, 3, head + bytes((lb.EINVAL,)))]
+        refused = self._refuse(param, value)
+        if refused:
+            return [(Port.PARAM, 3, head + bytes((refused,)))]
         try:
             param.set(value)
         except Exception as exc:

@@ -11,7 +11,8 @@ plausible.
 
 Parameters are wired to the firmware: ``pid_rate.*`` and ``pid_attitude.*`` read and replace
 the controller's gains immediately; ``flightmode.*`` and ``stabilizer.estimator/controller``
-are stored (the simulated firmware has one estimator and one controller).
+are stored (the simulated firmware has one estimator and one controller). Each has a range
+(``GAIN_RANGE``, ``STORED_RANGES``); the peer refuses NaN, inf and values outside it.
 
 Threading: the peer calls the bridge from its own thread, and the stepping loop advances the
 vehicle from another. Every access to the vehicle holds :attr:`SimFirmwareBridge.lock`; the
@@ -39,6 +40,17 @@ STATIC_BARO_TEMP_C = 20.0
 PID_AXES = ("roll", "pitch", "yaw")
 PID_TERMS = ("kp", "ki", "kd")
 PID_GROUPS = {"pid_rate": "rate", "pid_attitude": "att"}
+# The ranges a write must respect (the peer refuses others with an error). Gains are
+# non-negative; no stock firmware gain exceeds 500 (pid_rate.roll_ki), and 1e4 leaves room
+# for tuning while refusing absurd values such as 1e38.
+GAIN_RANGE = (0.0, 1e4)
+STORED_RANGES = {
+    "flightmode.stabModeRoll": (0, 1),  # 0 rate, 1 angle
+    "flightmode.stabModePitch": (0, 1),
+    "flightmode.stabModeYaw": (0, 1),
+    "stabilizer.estimator": (0, 3),  # any, complementary, Kalman, UKF
+    "stabilizer.controller": (0, 5),  # any, PID, Mellinger, INDI, Brescianini, Lee
+}
 STORED_U8 = {
     "flightmode.stabModeRoll": 1,
     "flightmode.stabModePitch": 1,
@@ -112,11 +124,13 @@ class SimFirmwareBridge:
                             "float",
                             self._locked(self._gain_getter(field_name, term)),
                             self._gain_setter(field_name, term),
+                            *GAIN_RANGE,
                         )
                     )
         for name in self.stored:
             params.append(
-                Parameter(name, "uint8_t", self._stored_getter(name), self._stored_setter(name))
+                Parameter(name, "uint8_t", self._stored_getter(name), self._stored_setter(name),
+                          *STORED_RANGES.get(name, (0, 255)))
             )
         return params
 
