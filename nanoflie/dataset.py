@@ -37,7 +37,12 @@ import numpy as np
 
 from nanoflie.config import short_repr
 from nanoflie.errors import ScenarioError
-from nanoflie.trajectory import EurocState, read_euroc_groundtruth
+from nanoflie.trajectory import (
+    EurocState,
+    check_stamp_ns,
+    read_euroc_groundtruth,
+    read_text_lines,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -128,10 +133,7 @@ class EurocDataset:
 
 def read_csv_rows(path: Path, n_cols: int, what: str) -> tuple[np.ndarray, list[list[str]]]:
     """Integer-ns first column and the remaining cells as strings; ``#`` lines skipped."""
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"cannot read {what} ({exc.strerror})", file=str(path)) from exc
+    text = read_text_lines(path, what)
     stamps: list[int] = []
     rows: list[list[str]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -147,9 +149,7 @@ def read_csv_rows(path: Path, n_cols: int, what: str) -> tuple[np.ndarray, list[
         except ValueError:
             raise ScenarioError(f"line {lineno}: timestamp {short_repr(cells[0])} is not an "
                                 "integer in nanoseconds", file=str(path)) from None
-        if stamps and stamp < stamps[-1]:
-            raise ScenarioError(f"line {lineno}: timestamp {stamp} is earlier than the previous "
-                                "one", file=str(path))
+        check_stamp_ns(stamp, stamps[-1] if stamps else None, path, lineno)
         stamps.append(stamp)
         rows.append(cells[1:])
     return np.asarray(stamps, dtype=np.int64), rows
@@ -173,8 +173,8 @@ def _images(folder: Path, what: str) -> ImageStream | None:
     if not csv.exists():
         return None
     stamps, rows = read_csv_rows(csv, 2, f"{what}: timestamp, filename")
-    paths = [folder / "data" / r[0] for r in rows]
-    present = np.array([p.exists() for p in paths], dtype=bool)
+    paths = [_frame_path(folder, r[0], csv) for r in rows]
+    present = np.array([_is_file(p) for p in paths], dtype=bool)
     missing = int(np.count_nonzero(~present))
     if missing:
         first = next(p for p, ok in zip(paths, present, strict=True) if not ok)
@@ -184,6 +184,22 @@ def _images(folder: Path, what: str) -> ImageStream | None:
     yaml_path = folder / "sensor.yaml"
     return ImageStream(stamps[present], kept, yaml_path if yaml_path.exists() else None,
                        missing)
+
+
+def _frame_path(folder: Path, name: str, csv: Path) -> Path:
+    """``folder/data/name`` for a listed file name; one that leaves the folder is refused."""
+    rel = Path(name)
+    if not name or "\x00" in name or rel.is_absolute() or ".." in rel.parts:
+        raise ScenarioError(f"file name {short_repr(name)} is not inside {folder.name}/data/",
+                            file=str(csv))
+    return folder / "data" / rel
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except (OSError, ValueError):  # a name too long for the file system, say
+        return False
 
 
 def _baro(folder: Path) -> BaroSeries | None:

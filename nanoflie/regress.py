@@ -188,7 +188,7 @@ MAX_BASELINES_BYTES = 16 << 20
 
 def load_baselines(path: Path) -> dict:
     """The baselines file, its shape checked (a malformed one names the file and the key)."""
-    from nanoflie.config import read_text_file, short_repr
+    from nanoflie.config import read_text_file
 
     if not path.exists():
         return {"schema": BASELINES_SCHEMA, "tolerances": dict(DEFAULT_TOLERANCES), "suites": {}}
@@ -196,7 +196,7 @@ def load_baselines(path: Path) -> dict:
     try:
         data = json.loads(text)
     except (ValueError, RecursionError) as exc:
-        raise ScenarioError(f"invalid JSON: {short_repr(str(exc), 200)}", file=str(path)) from None
+        raise ScenarioError(f"invalid JSON: {exc}", file=str(path)) from None
     if not isinstance(data, dict) or not isinstance(data.get("suites", {}), dict):
         raise ScenarioError("expected {schema, tolerances, suites}", file=str(path))
     tols = data.setdefault("tolerances", dict(DEFAULT_TOLERANCES))

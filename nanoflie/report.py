@@ -73,7 +73,7 @@ def classify(paths: list[Path]) -> tuple[list[Path], list[Path]]:
 def _read_json(path: Path) -> dict:
     try:
         data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RecursionError) as exc:  # RecursionError: nested too deep
         raise ScenarioError(f"cannot read JSON: {exc}", file=str(path)) from exc
     if not isinstance(data, dict):
         raise ScenarioError("expected a JSON object", file=str(path))
@@ -107,7 +107,10 @@ def _read_summary(path: Path) -> dict:
             node: Any = row
             for k in keys:
                 node = node.get(k, _MISSING) if isinstance(node, dict) else _MISSING
-            if node is _MISSING or isinstance(node, bool) or not isinstance(node, kinds):
+            bad_number = kinds is _NUMBER and not _is_real(node)
+            if node is _MISSING or isinstance(node, bool) or not isinstance(node, kinds) or (
+                bad_number
+            ):
                 raise ScenarioError(
                     "missing or not a number" if kinds is _NUMBER else "missing or not an object",
                     file=str(path),
@@ -116,7 +119,33 @@ def _read_summary(path: Path) -> dict:
         missing = [a for a in axes if a not in row["point"]]
         if missing:
             raise ScenarioError("missing", file=str(path), key=f"rows[{i}].point.{missing[0]}")
+        _check_drawn_values(row, axes, str(path), f"rows[{i}]")
+    limit = (data.get("sweep") or {}).get("unstable_rmse_cm")
+    if limit is not None and (isinstance(limit, bool) or not _is_real(limit)):
+        raise ScenarioError("expected a number", file=str(path), key="sweep.unstable_rmse_cm")
     return data
+
+
+def _is_real(v: Any) -> bool:
+    """None, or a number a float can hold (NaN and inf included; not 10**400)."""
+    if v is None or isinstance(v, float):
+        return True
+    return isinstance(v, int) and abs(v) < 1e308
+
+
+def _check_drawn_values(row: dict, axes: list[str], file: str, key: str) -> None:
+    """What the sweep figure needs: scalar axis values (they group the lines), std >= 0."""
+    std = row["rmse_cm"]["xyz"]["std"]
+    if std is not None and std < 0:
+        raise ScenarioError(f"must be >= 0, got {std}", file=file, key=f"{key}.rmse_cm.xyz.std")
+    for a in axes:
+        v = row["point"][a]
+        if not (isinstance(v, (str, bool)) or _is_real(v)):
+            raise ScenarioError(
+                "expected a number, a string, true, false or null",
+                file=file,
+                key=f"{key}.point.{a}",
+            )
 
 
 _MISSING = object()

@@ -127,12 +127,13 @@ def timing_bars(timing: dict, title: str) -> bytes:
 
     names = list(timing)
     means = [timing_summary(timing[n])["mean"] or 0.0 for n in names]
+    names = [_plain(n) for n in names]  # stage names and the title come from metrics.json
     fig = Figure(figsize=(6.4, 0.6 + 0.35 * len(names)), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     ax.barh(names[::-1], means[::-1], color="#1f77b4")
     ax.set_xlabel("mean time per frame [ms]")
-    ax.set_title(title)
+    ax.set_title(_plain(title))
     ax.grid(alpha=0.3, axis="x")
     fig.tight_layout()
     return _savefig(fig)
@@ -144,6 +145,21 @@ def _savefig(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
+
+
+def _plain(text: str) -> str:
+    """``text`` drawn as written: a ``$`` of a file's value would start matplotlib mathtext."""
+    return str(text).replace("$", r"\$")
+
+
+PLOT_LIMIT = 1e12  # larger values (a malformed summary's) break matplotlib's tick locator
+
+
+def _plottable(v) -> float:
+    """``v`` as a float matplotlib can place, NaN (not drawn) for None, inf or a huge value."""
+    if isinstance(v, (int, float)) and abs(v) < PLOT_LIMIT:
+        return float(v)
+    return math.nan
 
 
 def sweep_figure(summary: dict) -> bytes | None:
@@ -166,20 +182,23 @@ def sweep_figure(summary: dict) -> bytes | None:
         xs = [g["point"][first] for g in group]
         ys = [g["rmse_cm"]["xyz"]["mean"] for g in group]
         es = [g["rmse_cm"]["xyz"]["std"] or 0.0 for g in group]
-        if not all(isinstance(x, (int, float)) for x in xs):
+        if not all(isinstance(x, (int, float)) and _plottable(x) == x for x in xs):
             xs = list(range(len(xs)))
-        ys = [math.nan if y is None else y for y in ys]
-        label = ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in zip(rest, key, strict=True))
+        ys = [_plottable(y) for y in ys]
+        es = [e if _plottable(e) == e and e >= 0 else 0.0 for e in es]
+        pairs = ", ".join(f"{k.rsplit('.', 1)[-1]}={v}" for k, v in zip(rest, key, strict=True))
+        label = _plain(pairs)
         line = ax.errorbar(xs, ys, yerr=es, marker="o", ms=4, capsize=3, label=label or "hover")
         for x, y, g in zip(xs, ys, group, strict=True):
             if g["stable_fraction"] is not None and g["stable_fraction"] < 1.0:
                 ax.plot([x], [y], marker="x", ms=10, color=line[0].get_color())
-    limit = (summary.get("sweep") or {}).get("unstable_rmse_cm")
-    if limit:
+    limit = _plottable((summary.get("sweep") or {}).get("unstable_rmse_cm"))
+    if limit and math.isfinite(limit):
         ax.axhline(limit, color="#888888", ls="--", lw=1, label=f"unstable at {limit:g} cm")
-    ax.set_xlabel(first.rsplit(".", 1)[-1])
+    ax.set_xlabel(_plain(first.rsplit(".", 1)[-1]))
     ax.set_ylabel("hover RMSE xyz [cm]")
-    ax.set_title(f"{(summary.get('sweep') or {}).get('name', 'sweep')} (x: not all seeds stable)")
+    name = (summary.get("sweep") or {}).get("name", "sweep")
+    ax.set_title(_plain(f"{name} (x: not all seeds stable)"))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()

@@ -140,6 +140,35 @@ def _parse_numbers(line: str, sep: str | None, n: int, path: Path, lineno: int, 
     return parts, values
 
 
+def read_text_lines(path: Path, what: str) -> str:
+    """The text of a csv or trajectory file, or a :class:`ScenarioError` naming it."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {what}: {exc.strerror}", file=str(path)) from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"cannot read {what}: not UTF-8 text (byte {exc.start}); is it a binary file?",
+            file=str(path),
+        ) from None
+
+
+INT64_MAX = 2**63 - 1
+
+
+def check_stamp_ns(stamp: int, previous: int | None, path: Path, lineno: int) -> None:
+    """A timestamp in int64 nanoseconds, not earlier than the ``previous`` one."""
+    if not -INT64_MAX - 1 <= stamp <= INT64_MAX:
+        raise ScenarioError(
+            f"line {lineno}: timestamp {short_repr(stamp)} does not fit int64 nanoseconds",
+            file=str(path),
+        )
+    if previous is not None and stamp < previous:
+        raise ScenarioError(
+            f"line {lineno}: timestamp {stamp} is earlier than the previous one", file=str(path)
+        )
+
+
 def read_tum(path: PathLike) -> Trajectory:
     """Read a TUM file; ``#`` comments and blank lines are skipped.
 
@@ -148,10 +177,7 @@ def read_tum(path: PathLike) -> Trajectory:
             timestamps go backwards.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"cannot read TUM trajectory: {exc.strerror}", file=str(path)) from exc
+    text = read_text_lines(path, "TUM trajectory")
     rows: list[list[float]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         s = line.strip()
@@ -244,12 +270,7 @@ def read_euroc_groundtruth(path: PathLike) -> EurocState:
         ScenarioError: naming the file and the line for a malformed row.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(
-            f"cannot read EuRoC ground truth: {exc.strerror}", file=str(path)
-        ) from exc
+    text = read_text_lines(path, "EuRoC ground truth")
     fmt = "timestamp_ns, px, py, pz, qw, qx, qy, qz, vx, vy, vz, bwx, bwy, bwz, bax, bay, baz"
     t_ns: list[int] = []
     rows: list[list[float]] = []
@@ -265,10 +286,7 @@ def read_euroc_groundtruth(path: PathLike) -> EurocState:
                 f"line {lineno}: timestamp {short_repr(parts[0])} is not an integer in nanoseconds",
                 file=str(path),
             ) from None
-        if t_ns and stamp < t_ns[-1]:
-            raise ScenarioError(
-                f"line {lineno}: timestamp {stamp} is earlier than the previous one", file=str(path)
-            )
+        check_stamp_ns(stamp, t_ns[-1] if t_ns else None, path, lineno)
         t_ns.append(stamp)
         rows.append(values)
     a = np.asarray(rows, dtype=float).reshape(-1, 17)

@@ -151,10 +151,11 @@ def _load_own(doc: dict, file: str) -> Camera:
     if model not in MODELS:
         raise ScenarioError(f"{short_repr(model)} is not allowed; allowed: {', '.join(MODELS)}",
                             file=file, key="model")
-    unknown = sorted(set(doc) - _OWN_KEYS[model])
+    unknown = sorted(set(doc) - _OWN_KEYS[model], key=str)  # keys may be ints or null
     if unknown:
         raise ScenarioError(f"unknown key for model {model}; allowed: "
-                            f"{', '.join(sorted(_OWN_KEYS[model]))}", file=file, key=unknown[0])
+                            f"{', '.join(sorted(_OWN_KEYS[model]))}", file=file,
+                            key=str(unknown[0]))
     width, height = _size(doc, "width", file), _size(doc, "height", file)
     fx, fy, cx, cy = _numbers(doc, "intrinsics", 4, file, "[fx, fy, cx, cy] in px")
     if fx <= 0 or fy <= 0:
@@ -179,7 +180,7 @@ def _load_euroc(doc: dict, file: str) -> CameraCalibration:
         raise ScenarioError(f"{short_repr(doc['camera_model'])} is not supported; allowed: pinhole",
                             file=file, key="camera_model")
     dist_model = doc.get("distortion_model")
-    if dist_model not in _DISTORTIONS:
+    if not isinstance(dist_model, str) or dist_model not in _DISTORTIONS:
         raise ScenarioError(f"{short_repr(dist_model)} is not supported; allowed: "
                             f"{', '.join(_DISTORTIONS)}", file=file, key="distortion_model")
     fx, fy, cx, cy = _numbers(doc, "intrinsics", 4, file, "[fu, fv, cu, cv] in px")

@@ -40,16 +40,19 @@ NO_MOTION = "no motion, not initialised: the IMU shows a standstill over every f
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", metavar="DATASET_DIR", help="EuRoC layout: DIR/mav0/...")
     parser.add_argument("--camera", metavar="CAMERA.yaml", default=None,
-                        help="camera model (default: the dataset's cam0/sensor.yaml)")
+                        help="camera model (default: the dataset's cam0/sensor.yaml, or "
+                        "TUM-VI's camchain.yaml)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="output folder (default: runs/slam-<dataset name>)")
     parser.add_argument("--scale", choices=SCALES, default="auto",
-                        help="map scale: auto = baro when the dataset has one, else scene_depth")
+                        help="map scale: auto = the scenario's method, else baro when the "
+                        "dataset has one, else scene_depth")
     parser.add_argument("--pal-checks", choices=PAL_CHECKS, default="auto",
                         help="PAL corrupt-frame check: auto = on for nanoflie's FOV (PAL) "
                         "recordings, off for EuRoC / TUM-VI cameras")
-    parser.add_argument("--scenario", metavar="SCENARIO.yaml", default=None,
-                        help="the start procedure's scenario (default: the dataset's "
+    parser.add_argument("--scenario", metavar="SCENARIO", default=None,
+                        help="the start procedure's scenario, a name or a YAML path (default: "
+                        "the dataset's "
                         "mav0/scenario.yaml when it has one; 'none': the SLAM's defaults)")
     parser.add_argument("--start-s", type=float, default=None,
                         help="feed no frame captured before this (default: the scenario's "
@@ -334,7 +337,9 @@ def _check_arguments(args: argparse.Namespace) -> Path:
             raise ScenarioError(f"must be a finite number >= 0, got {value}", key=flag)
     scenario = getattr(args, "scenario", None)
     if scenario not in (None, "none"):
-        read_text_file(scenario, "scenario file")
+        from nanoflie.scenario import load_scenario
+
+        load_scenario(scenario)  # a name or a YAML path; a bad one is named now
     if args.camera:
         read_text_file(args.camera, "camera file")  # a binary or missing file, named now
     out = Path(args.out) if args.out else Path("runs") / f"slam-{Path(args.dataset).name}"

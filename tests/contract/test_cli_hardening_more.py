@@ -83,9 +83,16 @@ CASES = [
     ),
     (
         "regress-suite-shape",
-        lambda t: ["regress", "--suite", "smoke", "--baselines", _baselines(
-            t, {"suites": {"smoke": {"hover_mocap_smoke": {"metrics": {"hover.rmse_cm.x": "a"}}}}}
-        )],
+        lambda t: [
+            "regress",
+            "--suite",
+            "smoke",
+            "--baselines",
+            _baselines(
+                t,
+                {"suites": {"smoke": {"hover_mocap_smoke": {"metrics": {"hover.rmse_cm.x": "a"}}}}},
+            ),
+        ],
         ["b.json", "hover.rmse_cm.x"],
     ),
     (
@@ -93,17 +100,26 @@ CASES = [
         lambda t: ["regress", "--suite", "smoke", "--update", "--baselines", "/proc/n/b.json"],
         ["--baselines"],
     ),
-    ("snapshot-seed", lambda t: ["snapshot", "hover_mocap", "--out", str(t / "o"), "--seed", "-1"],
-     ["--seed"]),
+    (
+        "snapshot-seed",
+        lambda t: ["snapshot", "hover_mocap", "--out", str(t / "o"), "--seed", "-1"],
+        ["--seed"],
+    ),
     (
         "snapshot-yaw-rate",
         lambda t: ["snapshot", "hover_mocap", "--out", str(t / "o"), "--yaw-rate", "nan"],
         ["--yaw-rate"],
     ),
-    ("snapshot-scale", lambda t: ["snapshot", "hover_mocap", "--out", str(t / "o"), "--scale",
-                                  "inf"], ["--scale"]),
-    ("snapshot-out-file", lambda t: ["snapshot", "hover_mocap", "--out", _file(t) + "/x"],
-     ["--out", "a_file"]),
+    (
+        "snapshot-scale",
+        lambda t: ["snapshot", "hover_mocap", "--out", str(t / "o"), "--scale", "inf"],
+        ["--scale"],
+    ),
+    (
+        "snapshot-out-file",
+        lambda t: ["snapshot", "hover_mocap", "--out", _file(t) + "/x"],
+        ["--out", "a_file"],
+    ),
     (
         "snapshot-corruption",
         lambda t: ["snapshot", "hover_mocap", "--out", str(t / "o"), "--corruption", "nope"],

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +23,9 @@ from nanoflie.geometry.camera_yaml import load_camera_calibration
 from nanoflie.report import _read_summary, sweep_section
 from nanoflie.scenario import load_scenario
 
+EXAMPLES = int(os.environ.get("NANOFLIE_FUZZ_EXAMPLES", "40"))  # more for a longer hunt
 FUZZ = settings(
-    max_examples=40,
+    max_examples=EXAMPLES,
     deadline=None,
     database=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
@@ -40,14 +42,41 @@ SCALARS = (
     | st.booleans()
     | HUGE_INTS
     | st.floats(allow_nan=True, allow_infinity=True)
-    | st.sampled_from([1e308, -1e308, 5e-324, 1e-300])
+    | st.sampled_from([1e308, -1e308, 5e-324, 1e-300, "$x^$", "$\\frac{$", "<b>&amp;"])
     | st.text(max_size=20)
 )
 KEYS = st.sampled_from(
-    ["name", "seed", "duration_s", "mission", "world", "pose_source", "controller", "vehicle",
-     "description", "segments", "goal", "kind", "mocap", "takeoff", "model", "width", "height",
-     "intrinsics", "omega", "distortion", "camera_model", "distortion_model", "resolution",
-     "T_BS", "rows", "cols", "data", "rate_hz", "distortion_coefficients"]
+    [
+        "name",
+        "seed",
+        "duration_s",
+        "mission",
+        "world",
+        "pose_source",
+        "controller",
+        "vehicle",
+        "description",
+        "segments",
+        "goal",
+        "kind",
+        "mocap",
+        "takeoff",
+        "model",
+        "width",
+        "height",
+        "intrinsics",
+        "omega",
+        "distortion",
+        "camera_model",
+        "distortion_model",
+        "resolution",
+        "T_BS",
+        "rows",
+        "cols",
+        "data",
+        "rate_hz",
+        "distortion_coefficients",
+    ]
 ) | st.text(max_size=8)
 # YAML keys may be any scalar (an int, null, a bool): readers must not sort or hash-assume them
 ANY_KEYS = KEYS | st.integers(-3, 3) | st.none() | st.booleans()
@@ -136,8 +165,9 @@ def test_scenario_override_text(text: str) -> None:
         _check_error(exc)
 
 
-@pytest.mark.parametrize("text", [_nested(d, k) for d in (200, 5000) for k in ("flow-list",
-                                                                              "flow-map", "block")])
+@pytest.mark.parametrize(
+    "text", [_nested(d, k) for d in (200, 5000) for k in ("flow-list", "flow-map", "block")]
+)
 def test_deep_nesting_is_refused(text: str, tmp_path: Path) -> None:
     path = tmp_path / "deep.yaml"
     path.write_text(text)
@@ -161,9 +191,13 @@ CAMERA_DOCS = st.fixed_dictionaries(
         "distortion_coefficients": st.lists(SCALARS, min_size=4, max_size=4) | VALUES,
         "resolution": st.lists(SCALARS, min_size=2, max_size=2) | VALUES,
         "T_BS": st.fixed_dictionaries(
-            {"rows": st.just(4) | SCALARS, "cols": st.just(4) | SCALARS,
-             "data": st.lists(SCALARS, min_size=16, max_size=16) | VALUES}
-        ) | VALUES,
+            {
+                "rows": st.just(4) | SCALARS,
+                "cols": st.just(4) | SCALARS,
+                "data": st.lists(SCALARS, min_size=16, max_size=16) | VALUES,
+            }
+        )
+        | VALUES,
         "rate_hz": SCALARS,
     },
 ).flatmap(lambda d: st.dictionaries(ANY_KEYS, VALUES, max_size=2).map(lambda extra: {**extra, **d}))
@@ -251,13 +285,15 @@ def dataset_files(draw) -> dict[str, bytes]:
             if n and "/" not in n and "\x00" not in n and n not in (".", "..") and len(n) < 200:
                 files[f"{cam}/data/{n}"] = draw(st.binary(max_size=40))  # a garbage image
     if draw(st.booleans()):
-        files["cam0/sensor.yaml"] = draw(st.binary(max_size=60) | CAMERA_DOCS.map(
-            lambda d: _dump(d).encode()))
+        files["cam0/sensor.yaml"] = draw(
+            st.binary(max_size=60) | CAMERA_DOCS.map(lambda d: _dump(d).encode())
+        )
     if draw(st.booleans()):
         files["cam0/T_BS.yaml"] = draw(DOCUMENTS.map(lambda d: _dump(d).encode()))
     if draw(st.booleans()):
-        files["recording.yaml"] = draw(st.sampled_from([b"complete: false\n", b"complete: true\n",
-                                                        b"\xff\xfe", b"[1, 2"]))
+        files["recording.yaml"] = draw(
+            st.sampled_from([b"complete: false\n", b"complete: true\n", b"\xff\xfe", b"[1, 2"])
+        )
     return files
 
 
@@ -305,7 +341,8 @@ SUMMARY = st.fixed_dictionaries(
         "rows": st.lists(ROW_DOC | VALUES, max_size=3) | VALUES,
         "sweep": st.dictionaries(
             st.sampled_from(["name", "scenario", "seeds", "unstable_rmse_cm"]), VALUES
-        ) | VALUES,
+        )
+        | VALUES,
     },
 )
 
@@ -333,9 +370,41 @@ def test_summary_reader_on_arbitrary_json(text: str, tmp_path: Path) -> None:
     assert html.startswith("<h2>")
 
 
-@settings(max_examples=15, deadline=None, database=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(summary=SUMMARY.filter(lambda s: isinstance(s.get("rows"), list) and s.get("axes")))
+@st.composite
+def sweep_summaries(draw) -> dict:
+    """Shaped like a sweep's summary (every row has every axis), values anything."""
+    axes = draw(
+        st.lists(st.sampled_from(["a.lag_s", "b.gain"]), min_size=1, max_size=2, unique=True)
+    )
+    point = st.fixed_dictionaries({a: SCALARS for a in axes})
+    real = st.none() | st.floats(allow_nan=True, allow_infinity=True) | st.integers(-99, 10**6)
+    row = st.fixed_dictionaries(
+        {
+            "n": real,
+            "stable_fraction": real,
+            "rmse_cm": st.fixed_dictionaries(
+                {a: st.fixed_dictionaries({"mean": real, "std": real}) for a in (*"xyz", "xyz")}
+            ),
+            "max_xyz_cm": st.fixed_dictionaries({"mean": real}),
+            "point": point,
+        }
+    )
+    rows = draw(st.lists(row, min_size=1, max_size=4))
+    sweep = draw(
+        st.fixed_dictionaries(
+            {}, optional={"unstable_rmse_cm": SCALARS, "name": VALUES, "seeds": VALUES}
+        )
+    )
+    return {"axes": axes, "rows": rows, "sweep": sweep}
+
+
+@settings(
+    max_examples=max(15, EXAMPLES // 3),
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(summary=sweep_summaries())
 def test_summary_reader_then_figure(summary: dict, tmp_path: Path) -> None:
     """Summaries shaped like a sweep's, drawn (the matplotlib figure is the slow part)."""
     path = tmp_path / "summary.json"

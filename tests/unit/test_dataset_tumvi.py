@@ -32,7 +32,8 @@ def _T_cam_imu() -> np.ndarray:
 def _camchain(T: np.ndarray) -> dict:
     block = {"T_cam_imu": T.tolist(), "camera_model": "pinhole",
              "distortion_coeffs": list(COEFFS), "distortion_model": "equidistant",
-             "intrinsics": list(INTRINSICS), "resolution": [512, 512], "rostopic": "/cam0/image_raw"}
+             "intrinsics": list(INTRINSICS), "resolution": [512, 512],
+             "rostopic": "/cam0/image_raw"}
     cam1 = {**copy.deepcopy(block), "intrinsics": [191.0, 191.0, 250.0, 250.0]}
     return {"cam0": block, "cam1": cam1}  # no shared lists: the dump has no YAML aliases
 
