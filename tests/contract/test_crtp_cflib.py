@@ -98,8 +98,10 @@ def test_connect_log_param_setpoint_and_reconnect(peer, firmware, tmp_path, reco
 
     host_hz, fw_hz, n = log_rate(scf, 10, 3.0)
     record_property("log_rate_hz", host_hz)
-    assert host_hz == pytest.approx(100.0, rel=0.05)
+    # The firmware's stamps give the rate the peer sent (a dropped packet lowers it); the host's
+    # clock adds the scheduling of a shared 2-core machine, so it only has to be near it.
     assert fw_hz == pytest.approx(100.0, rel=0.05)
+    assert host_hz == pytest.approx(100.0, rel=0.15)
 
     got: list[dict] = []
     conf = LogConfig("values", 100)
