@@ -6,8 +6,11 @@ import contextlib
 import os
 import socket
 import threading
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+import pytest
 
 SHORT_HOVER = [
     "mission.takeoff.ramp_s=1.5",
@@ -77,3 +80,23 @@ def served(sc, port: int | None = None):
         stop.set()
         thread.join(2.0)
         srv.close()
+
+
+def within(timeout_s: float, fn: Callable[..., Any], *args: Any) -> Any:
+    """Run ``fn(*args)`` in a thread (cflib has no UDP timeouts); fail the test if it hangs."""
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            box["value"] = fn(*args)
+        except BaseException as exc:  # re-raised in the test thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if thread.is_alive():
+        pytest.fail(f"{getattr(fn, '__name__', fn)} did not return within {timeout_s} s")
+    if "error" in box:
+        raise box["error"]
+    return box.get("value")

@@ -7,11 +7,8 @@ over UDP: a peer that fails to answer must fail the test, not hang the suite.
 from __future__ import annotations
 
 import socket
-import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -21,31 +18,12 @@ from cflib.crazyflie import Crazyflie  # noqa: E402
 from cflib.crazyflie.log import LogConfig  # noqa: E402
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
 from cflib.crtp.udpdriver import UdpDriver  # noqa: E402
+from hil_common import within  # noqa: E402
 
 from nanoflie.sim.crtp.bridge import FakeFirmware, RecordedSetpoint  # noqa: E402
 from nanoflie.sim.crtp.peer import CrtpPeer  # noqa: E402
 
 cflib_crtp.init_drivers()
-
-
-def within(timeout_s: float, fn: Callable[..., Any], *args: Any) -> Any:
-    """Run ``fn(*args)`` in a thread; fail the test if it does not return in time."""
-    box: dict[str, Any] = {}
-
-    def target() -> None:
-        try:
-            box["value"] = fn(*args)
-        except BaseException as exc:  # re-raised in the test thread
-            box["error"] = exc
-
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(timeout_s)
-    if thread.is_alive():
-        pytest.fail(f"{getattr(fn, '__name__', fn)} did not return within {timeout_s} s")
-    if "error" in box:
-        raise box["error"]
-    return box.get("value")
 
 
 @pytest.fixture
@@ -147,7 +125,9 @@ def test_connect_log_param_setpoint_and_reconnect(peer, firmware, tmp_path, reco
 
     # a second connection: TOCs come from the cache, and the peer starts afresh
     assert {p.name for p in tmp_path.glob("*.json")} == {
-        f"{stats.log_toc_crc:08X}.json", f"{stats.param_toc_crc:08X}.json"}
+        f"{stats.log_toc_crc:08X}.json",
+        f"{stats.param_toc_crc:08X}.json",
+    }
     scf2, reconnect_s = connect(peer.uri, tmp_path)
     record_property("reconnect_s", reconnect_s)
     assert peer.stats().connections == 2 and peer.stats().log_blocks == 0
@@ -202,8 +182,15 @@ def test_throughput_cap_delays_past_capacity(firmware, tmp_path, record_property
         confs = []
         for i in range(10):
             conf = LogConfig(f"heavy{i}", 10)
-            for name in ("stabilizer.roll", "stabilizer.pitch", "stabilizer.yaw", "gyro.x",
-                         "gyro.y", "gyro.z", "motor.m1"):
+            for name in (
+                "stabilizer.roll",
+                "stabilizer.pitch",
+                "stabilizer.yaw",
+                "gyro.x",
+                "gyro.y",
+                "gyro.z",
+                "motor.m1",
+            ):
                 conf.add_variable(name)
             within(2.0, scf.cf.log.add_config, conf)
             within(2.0, conf.start)

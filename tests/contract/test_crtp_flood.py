@@ -15,6 +15,7 @@ import threading
 import time
 
 import pytest
+from hil_common import within  # noqa: E402
 
 from nanoflie.sim.crtp.bridge import FakeFirmware
 from nanoflie.sim.crtp.peer import CrtpPeer
@@ -81,26 +82,6 @@ def echo_round_trip(sock: socket.socket, port: int, timeout_s: float) -> float |
         if data == tag:
             return time.monotonic() - t0
     return None
-
-
-def within(timeout_s: float, fn, *args):
-    """Run ``fn(*args)`` in a thread (cflib has no UDP timeouts); fail if it hangs."""
-    box: dict = {}
-
-    def target() -> None:
-        try:
-            box["value"] = fn(*args)
-        except BaseException as exc:  # re-raised in the test thread
-            box["error"] = exc
-
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(timeout_s)
-    if thread.is_alive():
-        pytest.fail(f"{getattr(fn, '__name__', fn)} did not return within {timeout_s} s")
-    if "error" in box:
-        raise box["error"]
-    return box.get("value")
 
 
 class QueueWatch:

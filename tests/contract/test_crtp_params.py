@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import math
 import struct
-import threading
 import time
 
 import pytest
+from hil_common import within  # noqa: E402
 
 from nanoflie.sim.crtp.bridge import FakeFirmware
 from nanoflie.sim.crtp.packets import build_packet, parse_packet
@@ -72,26 +72,6 @@ def test_set_by_name_refuses_with_an_error_code(service, value, err):
 
 
 # -- the unmodified cflib against a real SimServer -----------------------------------------
-
-
-def within(timeout_s: float, fn, *args):
-    """Run ``fn(*args)`` in a thread (cflib has no UDP timeouts); fail if it hangs."""
-    box: dict = {}
-
-    def target() -> None:
-        try:
-            box["value"] = fn(*args)
-        except BaseException as exc:  # re-raised in the test thread
-            box["error"] = exc
-
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(timeout_s)
-    if thread.is_alive():
-        pytest.fail(f"{getattr(fn, '__name__', fn)} did not return within {timeout_s} s")
-    if "error" in box:
-        raise box["error"]
-    return box.get("value")
 
 
 def wait_for(pred, timeout_s: float) -> bool:

@@ -13,7 +13,6 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 import pytest
@@ -22,7 +21,7 @@ cflib_crtp = pytest.importorskip("cflib.crtp")
 
 from cflib.crazyflie import Crazyflie  # noqa: E402
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
-from hil_common import free_base_port  # noqa: E402
+from hil_common import free_base_port, within  # noqa: E402
 
 from nanoflie.constants import GRAVITY_M_S2  # noqa: E402
 from nanoflie.errors import LinkError, ScenarioError  # noqa: E402
@@ -37,25 +36,6 @@ if not cflib_crtp.CLASSES:
     cflib_crtp.init_drivers()
 
 LIFT_THRUST = 60000  # the camera-carrying CF1 hovers near 90 % throttle (thesis fig. 7.2)
-
-
-def within(timeout_s: float, fn: Callable[..., Any], *args: Any) -> Any:
-    box: dict[str, Any] = {}
-
-    def target() -> None:
-        try:
-            box["value"] = fn(*args)
-        except BaseException as exc:
-            box["error"] = exc
-
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(timeout_s)
-    if thread.is_alive():
-        pytest.fail(f"{getattr(fn, '__name__', fn)} did not return within {timeout_s} s")
-    if "error" in box:
-        raise box["error"]
-    return box.get("value")
 
 
 @pytest.fixture(scope="module")
@@ -180,14 +160,17 @@ def test_cflib_vehicle_telemetry_and_link_loss(tmp_path, record_property):
         ready.set()
 
     thread = threading.Thread(
-        target=serve, args=(load_scenario("hover_mocap"),),
-        kwargs={"port": 0, "stop_event": stop, "on_ready": on_ready}, daemon=True,
+        target=serve,
+        args=(load_scenario("hover_mocap"),),
+        kwargs={"port": 0, "stop_event": stop, "on_ready": on_ready},
+        daemon=True,
     )
     thread.start()
     assert ready.wait(10.0)
     server = box["server"]
-    opts = CflibOptions(cache_dir=str(tmp_path), attitude_period_ms=20, imu_period_ms=20,
-                        battery_period_ms=100)
+    opts = CflibOptions(
+        cache_dir=str(tmp_path), attitude_period_ms=20, imu_period_ms=20, battery_period_ms=100
+    )
     vehicle = within(5.0, CflibVehicle(server.uri, opts).connect)
     record_property("cflib_vehicle_connect_s", vehicle.connect_time_s)
     msgs: list[object] = []
