@@ -123,10 +123,7 @@ class FovCamera:
     omega: float
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
-        if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+        _check_intrinsics(self)
         if not 0.0 <= self.omega < math.pi:
             raise ValueError(f"omega must be in [0, pi) rad, got {self.omega}")
 
@@ -175,6 +172,15 @@ class FovCamera:
         return bearing
 
 
+
+def _check_intrinsics(cam) -> None:
+    """A positive image size and positive focal lengths, or a ValueError that says which."""
+    if cam.width <= 0 or cam.height <= 0:
+        raise ValueError(f"image size must be positive, got {cam.width}x{cam.height}")
+    if cam.fx <= 0 or cam.fy <= 0:
+        raise ValueError(f"focal lengths must be positive, got fx={cam.fx}, fy={cam.fy}")
+
+
 @dataclass(frozen=True)
 class PinholeRadtanCamera:
     """OpenCV pinhole with radial-tangential distortion (k1, k2, p1, p2), as in EuRoC."""
@@ -192,10 +198,7 @@ class PinholeRadtanCamera:
     undistort_iterations: int = 30
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
-        if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+        _check_intrinsics(self)
 
     @property
     def max_radius2(self) -> float:
@@ -275,10 +278,7 @@ class EquidistantCamera:
     undistort_iterations: int = 30
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"image size must be positive, got {self.width}x{self.height}")
-        if self.fx <= 0 or self.fy <= 0:
-            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+        _check_intrinsics(self)
 
     @property
     def max_theta(self) -> float:

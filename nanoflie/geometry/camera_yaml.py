@@ -124,14 +124,25 @@ def strip_opencv_header(text: str) -> str:
     return text
 
 
+MAX_PIXELS = 65536  # a bound on an image side, so that a typo cannot ask for terabytes
+
+
+def _finite(v) -> bool:
+    """A finite int or float (not a bool, not an int too large for a float)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _numbers(doc: dict, key: str, n: int, file: str, what: str, prefix: str = "") -> list[float]:
     full_key = f"{prefix}{key}"
     if key not in doc:
         raise ScenarioError(f"missing; expected {what}", file=file, key=full_key)
     value = doc[key]
-    ok = isinstance(value, (list, tuple)) and len(value) == n and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
-    )
+    ok = isinstance(value, (list, tuple)) and len(value) == n and all(map(_finite, value))
     if not ok:
         raise ScenarioError(f"expected {what} ({n} finite numbers), got {short_repr(value)}",
                             file=file, key=full_key)
@@ -140,9 +151,11 @@ def _numbers(doc: dict, key: str, n: int, file: str, what: str, prefix: str = ""
 
 def _size(doc: dict, key: str, file: str) -> int:
     value = doc.get(key)
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ScenarioError("expected a positive integer number of pixels, got "
-                            f"{short_repr(value)}", file=file, key=key)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 < value <= MAX_PIXELS:
+        raise ScenarioError(
+            f"expected a positive integer number of pixels (at most {MAX_PIXELS}), got "
+            f"{short_repr(value)}", file=file, key=key,
+        )
     return value
 
 
@@ -206,7 +219,7 @@ def _load_euroc(doc: dict, file: str) -> CameraCalibration:
             raise ScenarioError(f"the last row must be [0, 0, 0, 1], got {T_BS[3].tolist()}",
                                 file=file, key="T_BS.data")
     rate = doc.get("rate_hz")
-    rate_hz = float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) else None
+    rate_hz = float(rate) if _finite(rate) else None
     return CameraCalibration(camera=camera, T_BS=T_BS, rate_hz=rate_hz)
 
 
