@@ -24,10 +24,14 @@ from nanoflie.report import _read_summary, sweep_section
 from nanoflie.scenario import load_scenario
 
 EXAMPLES = int(os.environ.get("NANOFLIE_FUZZ_EXAMPLES", "40"))  # more for a longer hunt
+# The suite's run draws the same examples every time (a regression suite must not be flaky);
+# a hunt with NANOFLIE_FUZZ_EXAMPLES draws new ones.
+DERANDOMIZE = "NANOFLIE_FUZZ_EXAMPLES" not in os.environ
 FUZZ = settings(
     max_examples=EXAMPLES,
     deadline=None,
     database=None,
+    derandomize=DERANDOMIZE,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 MAX_MESSAGE = 2000  # characters: every message quotes input through a bounded repr
@@ -402,6 +406,7 @@ def sweep_summaries(draw) -> dict:
     max_examples=max(15, EXAMPLES // 3),
     deadline=None,
     database=None,
+    derandomize=DERANDOMIZE,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 @given(summary=sweep_summaries())
