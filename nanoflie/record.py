@@ -305,6 +305,7 @@ class EurocRecorder(FlightObserver):
 
         from nanoflie.sim.sensors.kinect import to_uint16_mm
 
+        self.ctx.world.sync()
         frame = self._rig.render(self.ctx.world.data)
         stamp = t_ns(t)
         name = f"{stamp}.png"

@@ -66,9 +66,12 @@ class Airframe:
             self.motor_gain = [float(g) for g in gains]
         else:
             self.motor_gain = [1.0, 1.0, 1.0, 1.0]
+        # mass, (the firmware's mode flags), thrust scale, max contact speed, contact gate (2):
+        # the layout H_* of nanoflie.sim.airframe_kernels, which a compiled loop steps in place
+        self.h = np.zeros(6)
+        self.rt = np.zeros(4)  # the rotor thrusts at the last 100 Hz tick, N
         self.mass = world.vehicle_mass
         self._set_up_actuators(mo.torque_per_thrust_m)
-        self.rotor_thrust = [0.0, 0.0, 0.0, 0.0]
         self._thrust_scale = float(mo.thrust_scale)
         self.state = new_shared_state(
             mo.thrust_poly, self.motor_gain, self._thrust_scale, self.battery.vbat
@@ -87,7 +90,27 @@ class Airframe:
             options.disturbance.body_drag_n_per_m_s if options.disturbance.enabled else 0.0,
         )
         self.max_contact_speed = 0.0
-        self._contact_gate = ContactGate(world) if world.options.contact_gate else None
+        gate_state = self.h[4:6]
+        self._contact_gate = (
+            ContactGate(world, state=gate_state) if world.options.contact_gate else None
+        )
+
+    mass = property(lambda self: float(self.h[0]), lambda self, x: self.h.__setitem__(0, x))
+    _thrust_scale = property(
+        lambda self: float(self.h[2]), lambda self, x: self.h.__setitem__(2, x)
+    )
+    max_contact_speed = property(
+        lambda self: float(self.h[3]), lambda self, x: self.h.__setitem__(3, x)
+    )
+
+    @property
+    def rotor_thrust(self) -> list[float]:
+        """The four rotor thrusts at the last 100 Hz tick, N."""
+        return self.rt.tolist()
+
+    @rotor_thrust.setter
+    def rotor_thrust(self, thrust_n: Sequence[float]) -> None:
+        self.rt[:] = thrust_n
 
     def _set_up_actuators(self, torque_per_thrust_m: float) -> None:
         m = self.model
@@ -157,12 +180,11 @@ class Airframe:
     def aero_tick(self, t: float) -> None:
         """Rotor thrust, disturbance and drag forces, ground effect, battery, contact check."""
         d = self.data
-        if self._act_slice is not None:
-            self.rotor_thrust = d.act[self._act_slice].tolist()
-        else:
-            self.rotor_thrust = d.ctrl[self._ctrl_slice].tolist()
+        src = d.act[self._act_slice] if self._act_slice is not None else d.ctrl[self._ctrl_slice]
+        rotor_thrust = src.tolist()
+        self.rt[:] = src
         v = self.state
-        v[V_RATIO] = sum(self.rotor_thrust) / (self.mass * GRAVITY_M_S2)
+        v[V_RATIO] = sum(rotor_thrust) / (self.mass * GRAVITY_M_S2)
         qa, va = self._qa, self._va
         dist = self.disturbance
         dist.step()
@@ -171,7 +193,7 @@ class Airframe:
         self._apply_drag(vx - wx, vy - wy, vz - wz)  # air-relative velocity, world frame
         z = float(d.qpos[qa + 2]) - self.world.rotor_height_offset
         v[V_SCALE] = self._thrust_scale * ground_effect_gain(z, self.options.aero)
-        v[V_VBAT] = self.battery.update(self.rotor_thrust, self._aero_dt)
+        v[V_VBAT] = self.battery.update(rotor_thrust, self._aero_dt)
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if self._contact_gate is not None:
             self._contact_gate.update(t, d.qpos[qa : qa + 3], speed, self._aero_dt)

@@ -97,7 +97,8 @@ class SimCrazyflie:
     ):
         self.world = world
         self.options = options
-        self.model, self.data = world.model, world.data
+        self.model, self._data = world.model, world.data
+        self.fast: FastStepper | None = None  # set below for world.physics: freeflight
         self.dt = float(world.model.opt.timestep)
         self.t = 0.0
         self._step = 0
@@ -127,9 +128,18 @@ class SimCrazyflie:
         self.baro_source = vehicle_barometer(options.baro, rngs.baro, self)
         if isinstance(self.firmware, Cf2OnboardFirmware):  # after the vehicle's own draws
             self.firmware.attach_barometer(self.baro_source, rngs)
-        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_forward(self.model, self._data)
         # world.physics: freeflight: intervals run compiled where they can (nanoflie.sim.fast_step)
         self.fast = FastStepper(self) if world.options.physics == "freeflight" else None
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The world's ``MjData``, its derived quantities up to date (see :meth:`FastStepper.resync
+        <nanoflie.sim.fast_step.FastStepper.resync>`)."""
+        fast = self.fast
+        if fast is not None and fast.resync_due:
+            fast.resync()
+        return self._data
 
     @property
     def cf2_stack(self) -> Cf2Stack | None:
@@ -151,6 +161,14 @@ class SimCrazyflie:
     def truth(self) -> TruthState:
         return self.airframe.truth(self.t)
 
+    @property
+    def ncon(self) -> int:
+        """MuJoCo's contact count as the last physics step left it (0 after a free-flight step)."""
+        fast = self.fast
+        if fast is not None and fast.resync_due:
+            return 0
+        return self._data.ncon
+
     def truth_pose(self) -> tuple[float, np.ndarray, np.ndarray]:
         """``(t, p_BinW, q_WtoB_wxyz)``: the true pose now (copies), as mocap samples it."""
         return self.airframe.truth_pose(self.t)
@@ -163,6 +181,8 @@ class SimCrazyflie:
         omega_B: Sequence[float] | None = None,
     ) -> None:
         """Place the body (the parts given; the rest stay) and recompute MuJoCo's derived state."""
+        if self.fast is not None:
+            self.fast.resync_due = False
         self.airframe.set_state(p_BinW, q_WtoB_wxyz, v_BinW, omega_B)
 
     def set_rotor_thrust(self, thrust_n: float | Sequence[float]) -> None:
@@ -259,7 +279,9 @@ class SimCrazyflie:
             self.t = self._step * self.dt
             self.step_wall_s += _perf_counter() - w0
             return
-        m, d = self.model, self.data
+        if self.fast is not None:
+            self.fast.mujoco_path()
+        m, d = self.model, self._data
         step = mujoco.mj_step
         uplink, commander = self.radio.uplink, self.firmware.commander
         bridge = self.mocap_bridge

@@ -32,25 +32,35 @@ a contact gate, and no barometer telemetry; otherwise the interval takes the MuJ
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
+from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.jit import njit
+from nanoflie.messages import Attitude, ImuSample
+from nanoflie.messages import Battery as BatteryMsg
 from nanoflie.sim import airframe_kernels as ak
 from nanoflie.sim.airframe_kernels import (
     H_FLAGS,
     H_GATE_OFF,
-    WATCHDOG_STATES,
     aero_kernel,
     command_kernel,
     receive_kernel,
 )
 from nanoflie.sim.freeflight import freeflight_params, freeflight_step
 from nanoflie.sim.onboard import OnboardFirmware
-from nanoflie.sim.onboard_tick import TICK_ATTITUDE, TICK_FUSION, V_BIAS, V_VBAT, onboard_tick
+from nanoflie.sim.onboard_tick import (
+    TICK_ATTITUDE,
+    TICK_FUSION,
+    V_ACC,
+    V_BIAS,
+    V_EULER,
+    V_GYRO,
+    V_VBAT,
+    onboard_tick,
+)
 
 if TYPE_CHECKING:
     from nanoflie.sim.crazyflie import SimCrazyflie
@@ -60,18 +70,19 @@ PHYSICS = ("mujoco", "freeflight")
 # Why free_run returned.
 ST_DONE, ST_MUJOCO, ST_TEL, ST_IMU = range(4)
 # The integer state ``ist``: step, phase within it, uplink entries read and held, IMU row,
-# disturbance row, the model's disable flags.
-S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_SIZE = range(8)
-# The float state ``w``: commander (8), battery (3), vehicle row (6), the last 100 Hz tick's
-# rotor thrusts (4) and whether one ran, the state before the last free step (qpos 7, qvel 6,
-# act 4) and whether the last step was free, MuJoCo's time, the contact count, the free steps
-# taken, the uplink queue (arrival, roll, pitch, yaw rate, thrust).
-W_CMD, W_BAT, W_H, W_RT, W_RT_SET, W_PREV, W_LAST_FREE, W_TIME, W_NCON, W_NFREE = (
-    0, 8, 11, 17, 21, 22, 39, 40, 41, 42,
-)  # fmt: skip
-W_SAVE = 43  # the gyro, accelerometer and rotation kept over the resync (15)
+# disturbance row, the model's disable flags, telemetry rows recorded.
+S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_TN, S_SIZE = range(9)
+# The float state ``w`` (the commander, battery, airframe and gate state are the objects' own
+# arrays): the state before the last free step (qpos 7, qvel 6, act 4) and whether the last
+# step was free, MuJoCo's time, the contact count, the free steps taken, the gyro,
+# accelerometer and rotation kept over the resync (15), the state after the last free step
+# (17), the uplink queue (arrival, roll, pitch, yaw rate, thrust).
+W_PREV, W_LAST_FREE, W_TIME, W_NCON, W_NFREE, W_SAVE, W_POST = 0, 17, 18, 19, 20, 21, 36
 W_Q, Q_CAP = 64, 16
 W_SIZE = W_Q + 5 * Q_CAP
+# Telemetry recorded in the call (rows: time, kind, values), sent when it returns.
+TEL_CAP = 64
+K_ATTITUDE, K_IMU, K_BARO, K_BATTERY = range(4)  # nanoflie.sim.radio.TELEMETRY_KINDS
 
 
 def vehicle_constants(veh: SimCrazyflie) -> tuple[np.ndarray, np.ndarray]:
@@ -130,16 +141,18 @@ def _geometry(gate) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np
 
 @njit
 def free_run(
-    ist, w, dist, t_tel, k_end, V, fus, pid, gains, out, imu_p, imu_buf, q, v, act, ctrl, xf,
-    sens, xm, opt, iopt, ffp, tables, planes, boxes,
+    ist, w, c, bat, h, rt, dist, sched, tbuf, k_end, imu_buf, V, fus, pid, gains, out, imu_p, q,
+    v, act, ctrl, xf, sens, xm, opt, iopt, ffp, tables, planes, boxes,
 ) -> int:  # fmt: skip
     """Steps ``ist[S_K]`` .. ``k_end - 1`` from phase ``ist[S_PHASE]``; returns an ``ST_*``.
 
-    Phases of a step: 0 uplink, 1 firmware tick, 2 the 100 Hz tick, 3 physics. ``q``, ``v``:
-    the vehicle's qpos (7) and qvel (6); ``xf``, ``xm``: its applied wrench and rotation.
+    Phases of a step: 0 uplink, 1 firmware tick, 2 the 100 Hz tick, 3 telemetry, 4 physics.
+    ``c``, ``bat``, ``h``, ``rt``: the commander's, battery's and airframe's state arrays and
+    the rotor thrusts; ``sched``: the radio's telemetry schedule, ``tbuf`` the telemetry
+    recorded; ``q``, ``v``: the vehicle's qpos (7) and qvel (6); ``xf``, ``xm``: its applied
+    wrench and rotation.
     """
     dt = opt[ak.OPT_DT]
-    c, bat, h = w[W_CMD : W_CMD + 8], w[W_BAT : W_BAT + 3], w[W_H : W_H + 6]
     dfl = ist[S_DFLAGS : S_DFLAGS + 1]
     ga, aa, c0, a0 = iopt[ak.I_GYRO], iopt[ak.I_ACC], iopt[ak.I_CTRL0], iopt[ak.I_ACT0]
     k, phase = ist[S_K], ist[S_PHASE]
@@ -157,34 +170,27 @@ def free_run(
                 if ist[S_IMU] >= imu_buf.shape[0]:
                     status = ST_IMU
                     break
-                flags = int(h[H_FLAGS])
-                if k % iopt[ak.I_FUS_DIV] == 0:
-                    flags |= TICK_FUSION
-                if k % iopt[ak.I_ATT_DIV] == 0 and iopt[ak.I_MOTORS] == 0:
-                    flags |= TICK_ATTITUDE
-                    command_kernel(c, t, V, opt)
-                onboard_tick(
-                    sens, ga, aa, imu_buf[ist[S_IMU]], imu_p, V, fus, opt[ak.OPT_TWO_KP],
-                    opt[ak.OPT_TWO_KI], opt[ak.OPT_FUS_DT], pid, gains, out, opt[ak.OPT_ATT_DT],
-                    opt[ak.OPT_RATE_DT], ctrl, c0, flags,
-                )  # fmt: skip
+                _tick(k, t, c, h, V, fus, pid, gains, out, imu_buf[ist[S_IMU]], imu_p, sens,
+                      ctrl, opt, iopt)  # fmt: skip
                 ist[S_IMU] += 1
             phase = 2
+        aero = k % iopt[ak.I_AERO_DIV] == 0
         if phase == 2:
-            phase = 3
-            if k % iopt[ak.I_AERO_DIV] == 0:
+            if aero:
                 src, s0 = (act, a0) if iopt[ak.I_HAS_ACT] != 0 else (ctrl, c0)
                 for j in range(4):
-                    w[W_RT + j] = src[s0 + j]
-                w[W_RT_SET] = 1.0
+                    rt[j] = src[s0 + j]
                 aero_kernel(
                     t, V, h, bat, q, v, act, ctrl, xm, xf, int(w[W_NCON]), dist[ist[S_DPOS]],
                     dfl, opt, iopt, tables, planes, boxes,
                 )  # fmt: skip
                 ist[S_DPOS] += 1
-                if t >= t_tel:
-                    status = ST_TEL
-                    break
+            phase = 3
+        if phase == 3:
+            if aero and not _telemetry(t, sched, tbuf, ist, V, fus, bat):
+                status = ST_TEL  # no room: Python sends what is recorded, then this resumes
+                break
+            phase = 4
         if h[H_GATE_OFF] == 0.0:
             status = ST_MUJOCO
             break
@@ -196,6 +202,56 @@ def free_run(
 
 
 @njit
+def _tick(k, t, c, h, V, fus, pid, gains, out, noise, imu_p, sens, ctrl, opt, iopt) -> None:
+    """The firmware's tick at step ``k``: the commander at the attitude rate, then the rest."""
+    flags = int(h[H_FLAGS])
+    if k % iopt[ak.I_FUS_DIV] == 0:
+        flags |= TICK_FUSION
+    if k % iopt[ak.I_ATT_DIV] == 0 and iopt[ak.I_MOTORS] == 0:
+        flags |= TICK_ATTITUDE
+        command_kernel(c, t, V, opt)
+    onboard_tick(
+        sens, iopt[ak.I_GYRO], iopt[ak.I_ACC], noise, imu_p, V, fus, opt[ak.OPT_TWO_KP],
+        opt[ak.OPT_TWO_KI], opt[ak.OPT_FUS_DT], pid, gains, out, opt[ak.OPT_ATT_DT],
+        opt[ak.OPT_RATE_DT], ctrl, iopt[ak.I_CTRL0], flags,
+    )  # fmt: skip
+
+
+@njit
+def _telemetry(t, sched, tbuf, ist, V, fus, bat) -> bool:
+    """:meth:`Radio.telemetry_tick <nanoflie.sim.radio.Radio.telemetry_tick>` at ``t``, the
+    messages' values recorded in ``tbuf``; False (nothing done) if they would not fit."""
+    n = ist[S_TN]
+    need = 0
+    for i in range(sched.shape[0]):
+        if sched[i, 2] != 0.0 and t >= sched[i, 0]:
+            need += 1
+    if need == 0:
+        return True
+    if n + need > tbuf.shape[0]:
+        return False
+    for i in range(sched.shape[0]):
+        if sched[i, 2] == 0.0 or t < sched[i, 0]:
+            continue
+        sched[i, 0] = sched[i, 0] + sched[i, 1]
+        if i == K_BARO:  # no barometer on this path: its source sends nothing
+            continue
+        r = tbuf[n]
+        r[0], r[1] = t, i
+        if i == K_ATTITUDE:
+            r[2:5] = V[V_EULER : V_EULER + 3]
+            r[5:9] = fus[0:4]
+        elif i == K_IMU:
+            r[2:5] = V[V_GYRO : V_GYRO + 3]
+            r[5:8] = V[V_ACC : V_ACC + 3]
+        else:
+            r[2], r[3], r[4] = bat[ak.B_VBAT], bat[ak.B_SOC], bat[ak.B_CUR]
+        n += 1
+    ist[S_TN] = n
+    return True
+
+
+@njit
 def _free_step(w, q, v, act, a0, ctrl, c0, xf, ffp, sens, ga, aa, xm, dt) -> None:
     """One free-flight physics step, the state before it kept for the resync."""
     p = W_PREV
@@ -204,6 +260,11 @@ def _free_step(w, q, v, act, a0, ctrl, c0, xf, ffp, sens, ga, aa, xm, dt) -> Non
     for j in range(4):
         w[p + 13 + j] = act[a0 + j] if act.shape[0] > a0 + j else 0.0
     freeflight_step(q, v, act, a0, ctrl, c0, xf, ffp, sens, ga, aa, xm)
+    p = W_POST
+    w[p : p + 7] = q
+    w[p + 7 : p + 13] = v
+    for j in range(4):
+        w[p + 13 + j] = act[a0 + j] if act.shape[0] > a0 + j else 0.0
     w[W_NCON] = 0.0
     w[W_LAST_FREE] = 1.0
     w[W_TIME] += dt
@@ -225,108 +286,103 @@ class FastStepper:
         self.q, self.v = d.qpos[qa : qa + 7], d.qvel[va : va + 6]
         self.xf, self.xm = d.xfrc_applied[world.vehicle_force_body], d.xmat[world.vehicle_body]
         self.act, self.ctrl, self.sens = d.act, d.ctrl, d.sensordata  # MjData's own buffers
-        self.ffp: np.ndarray | None = None
         self.ist = np.zeros(S_SIZE, dtype=np.int64)
         self.dist = np.zeros((4, 6))
-        self._unpacked: tuple | None = None  # the objects' state as _unpack left it
         self.w = np.zeros(W_SIZE)
+        self.tbuf = np.zeros((TEL_CAP, 9))
         self.steps_free = 0  # physics steps taken by the free-flight step (the rest: mj_step)
+        # MuJoCo's derived data not yet recomputed after a free step: that waits for the first
+        # read (``SimCrazyflie.data``, ``World.sync``); the stepping itself needs none of it
+        self.resync_due = False
+        world.resync_hook = self.resync
+        self._fixed: tuple | None = None  # free_run's arguments that never change
+        self._static_ok: bool | None = None
 
     def usable(self) -> bool:
         """Whether this interval can take the compiled path."""
         veh = self.veh
-        fw = veh.firmware
+        if self._static_ok is None:
+            fw = veh.firmware
+            sources = veh.radio._sources
+            self._static_ok = (
+                self.gate is not None
+                and self.gate.enabled
+                and type(fw) is OnboardFirmware
+                and fw.compiled
+                and veh.mocap_bridge is None
+                and sources.get("attitude") == fw.attitude_message
+                and sources.get("imu") == fw.imu_message
+                and sources.get("battery") == veh.airframe.battery_message
+            )
         return (
-            self.gate is not None
-            and self.gate.enabled
-            and type(fw) is OnboardFirmware
-            and fw.compiled
-            and fw.calibrator.bias is not None
-            and veh.mocap_bridge is None
-            and not (veh.baro_source is not None and "baro" in veh.radio._due)
+            self._static_ok
+            and veh.firmware.calibrator.bias is not None
+            and not (veh.baro_source is not None and veh.radio.due("baro"))
             and len(veh.radio.uplink._q) <= Q_CAP
         )
 
     def advance(self, n: int) -> None:
         """``n`` physics steps from the vehicle's current step."""
         veh = self.veh
-        if self.ffp is None:
-            w = veh.world
-            self.ffp = freeflight_params(veh.model, w.vehicle_body, list(w.thrust_actuators))
+        fixed = self._fixed or self._prepare()
         k0 = veh._step
         k_end = k0 + n
         self._pack(k0, k_end)
-        m, d = veh.model, veh.data
+        m, d, fw, ist, w = veh.model, veh._data, veh.firmware, self.ist, self.w
+        head = (ist, w, fw.commander.s, veh.battery.s, veh.airframe.h, veh.airframe.rt)
+        sched, tbuf, dist = veh.radio.schedule, self.tbuf, self.dist
         while True:
-            status = self._run(k_end)
+            status = free_run(*head, dist, sched, tbuf, k_end, fw.imu.buf, *fixed)
             if status == ST_DONE:
                 break
             if status == ST_MUJOCO:
-                m.opt.disableflags = int(self.ist[S_DFLAGS])
-                d.time = float(self.w[W_TIME])
+                m.opt.disableflags = int(ist[S_DFLAGS])
+                d.time = float(w[W_TIME])
                 mujoco.mj_step(m, d)
-                self.w[W_TIME], self.w[W_NCON], self.w[W_LAST_FREE] = d.time, d.ncon, 0.0
-                self.ist[S_K] += 1
-                self.ist[S_PHASE] = 0
+                w[W_TIME], w[W_NCON], w[W_LAST_FREE] = d.time, d.ncon, 0.0
+                ist[S_K] += 1
+                ist[S_PHASE] = 0
             elif status == ST_TEL:
-                self._unpack_battery()
-                veh.radio.telemetry_tick(int(self.ist[S_K]) * veh.dt)
+                self._send_telemetry()
             else:  # ST_IMU: the IMU draws its next block, as ImuNoise.next_row does
-                imu = veh.firmware.imu
+                imu = fw.imu
                 imu.next_row()
                 imu.i -= 1
-                self.ist[S_IMU] = imu.i
+                ist[S_IMU] = imu.i
         self._unpack()
 
-    def _run(self, k_end: int) -> int:
+    def _prepare(self) -> tuple:
         veh = self.veh
-        fw, due = veh.firmware, veh.radio._due
+        world, fw = veh.world, veh.firmware
+        ffp = freeflight_params(veh.model, world.vehicle_body, list(world.thrust_actuators))
         ctl = fw.controller
-        t_tel = min((x[0] for x in due.values()), default=math.inf)
-        status = free_run(
-            self.ist, self.w, self.dist, t_tel, k_end, veh.airframe.state, fw.fusion.s,
-            ctl.pid, ctl.gains, ctl.out, fw.imu.p, fw.imu.buf, self.q, self.v, self.act,
-            self.ctrl, self.xf, self.sens, self.xm, self.opt, self.iopt, self.ffp, self.tables,
-            self.planes, self.boxes,
+        self._fixed = (
+            veh.airframe.state, fw.fusion.s, ctl.pid, ctl.gains, ctl.out, fw.imu.p, self.q,
+            self.v, self.act, self.ctrl, self.xf, self.sens, self.xm, self.opt, self.iopt, ffp,
+            self.tables, self.planes, self.boxes,
         )  # fmt: skip
-        return status
+        return self._fixed
 
-    # -- the Python objects' state in and out -----------------------------------------------
-    def _objects(self) -> tuple:
-        """The objects' state the kernel takes over, as the host may see or change it."""
-        veh = self.veh
-        c, b, af, gate = veh.firmware.commander, veh.battery, veh.airframe, self.gate
-        return (
-            c._last_t, c._wire, c.thrust_locked, c.watchdog_state, b.soc, b.vbat, b.current_a,
-            af.max_contact_speed, gate._off, gate._recheck_t,
-        )  # fmt: skip
-
+    # -- the Python side in and out ---------------------------------------------------------
     def _pack(self, k0: int, k_end: int) -> None:
         veh = self.veh
-        fw, af, w = veh.firmware, veh.airframe, self.w
+        fw, af, w, ist = veh.firmware, veh.airframe, self.w, self.ist
         bias = fw.calibrator.bias
         if bias is not fw._bias_seen:  # as OnboardFirmware.tick does
             af.state[V_BIAS : V_BIAS + 3] = bias
             fw._bias_seen = bias
-        objects = self._objects()
-        if objects != self._unpacked:  # else ``w`` holds them already (written by _unpack)
-            af.state[V_VBAT] = veh.battery.vbat  # step_until's sync_battery
-            last_t, (roll, pitch, yaw, thrust), lock, wd, soc, vbat, cur, maxcs, off, rt = objects
-            w[W_CMD : W_H + 6] = [
-                last_t is not None, last_t or 0.0, roll, pitch, yaw, thrust, lock,
-                WATCHDOG_STATES.index(wd), soc, vbat, cur, af.mass, 0.0, af._thrust_scale, maxcs,
-                off, rt,
-            ]  # fmt: skip
-        w[W_H + H_FLAGS] = fw.controller.mode_flags | fw._mode_flags
+        af.state[V_VBAT] = veh.battery.s[ak.B_VBAT]  # step_until's sync_battery
+        af.h[H_FLAGS] = fw.controller.mode_flags | fw._mode_flags
         self.iopt[ak.I_MOTORS] = fw.command_mode == "motors"
-        d = veh.data
-        w[W_RT_SET] = w[W_LAST_FREE] = w[W_NFREE] = 0.0
-        w[W_TIME], w[W_NCON] = d.time, d.ncon
+        d = veh._data
+        w[W_LAST_FREE] = w[W_NFREE] = 0.0
+        w[W_TIME] = d.time
+        w[W_NCON] = 0 if self.resync_due else d.ncon
         q = veh.radio.uplink._q
         for j, (arrival, sp) in enumerate(q):
             e = W_Q + 5 * j
             w[e : e + 5] = arrival, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, int(sp.thrust)
-        self.ist[:] = k0, 0, 0, len(q), fw.imu.i, 0, veh.model.opt.disableflags
+        ist[:] = k0, 0, 0, len(q), fw.imu.i, 0, veh.model.opt.disableflags, 0
         self._disturbance(k0, k_end, af)
 
     def _disturbance(self, k0: int, k_end: int, af) -> None:
@@ -341,37 +397,82 @@ class FastStepper:
             g, wi, tq = dist._gust, dist.wind, dist.torque  # wind_velocity(), torque
             rows[j] = (wi[0] + g[0], wi[1] + g[1], wi[2] + g[2], tq[0], tq[1], tq[2])
 
-    def _unpack_battery(self) -> None:
-        b, w = self.veh.battery, self.w
-        b.soc, b.vbat, b.current_a = w[W_BAT : W_BAT + 3].tolist()
+    def _send_telemetry(self) -> None:
+        """What the call recorded, sent as the radio's sources would have sent it."""
+        ist = self.ist
+        n = int(ist[S_TN])
+        if n == 0:
+            return
+        ist[S_TN] = 0
+        push = self.veh.radio.downlink.push
+        for row in self.tbuf[:n]:
+            t, kind = float(row[0]), int(row[1])
+            if kind == K_ATTITUDE:
+                r, p, y = row[2:5].tolist()
+                msg = Attitude(t, row[5:9].copy(), r, p, y)
+            elif kind == K_IMU:
+                msg = ImuSample(t, row[2:5] / DEG_PER_RAD, row[5:8] * GRAVITY_M_S2)
+            else:
+                vbat, soc, current = row[2:5].tolist()
+                msg = BatteryMsg(t, vbat, soc, current)
+            push(t, msg)
 
     def _unpack(self) -> None:
         veh = self.veh
-        fw, af, w, ist = veh.firmware, veh.airframe, self.w, self.ist
-        c, b, gate = fw.commander, veh.battery, self.gate
-        (has, t, roll, pitch, yaw, thrust, lock, wd, b.soc, b.vbat, b.current_a, _, _, _,
-         af.max_contact_speed, off, gate._recheck_t) = w[W_CMD : W_H + 6].tolist()  # fmt: skip
-        c._last_t = t if has else None
-        c._wire = (roll, pitch, yaw, int(thrust))
-        c.thrust_locked = lock != 0.0
-        c.watchdog_state = WATCHDOG_STATES[int(wd)]
-        gate._off = off != 0.0
-        self._unpacked = self._objects()
+        w, ist = self.w, self.ist
+        if ist[S_TN]:
+            self._send_telemetry()
         veh.model.opt.disableflags = int(ist[S_DFLAGS])
-        if w[W_RT_SET]:
-            af.rotor_thrust = w[W_RT : W_RT + 4].tolist()
-        q = veh.radio.uplink._q
-        for _ in range(int(ist[S_QI])):
-            q.popleft()
-        fw.imu.i = int(ist[S_IMU])
+        nq = int(ist[S_QI])
+        if nq:
+            q = veh.radio.uplink._q
+            for _ in range(nq):
+                q.popleft()
+        veh.firmware.imu.i = int(ist[S_IMU])
         self.steps_free += int(w[W_NFREE])
-        d = veh.data
-        if w[W_LAST_FREE]:  # MuJoCo's derived data as mj_step leaves it (module docstring)
-            d.time = w[W_TIME] - veh.dt
-            swap_state(w, self.q, self.v, self.act, self.sens, self.xm, self.iopt, True)
-            mujoco.mj_forward(veh.model, d)
-            swap_state(w, self.q, self.v, self.act, self.sens, self.xm, self.iopt, False)
-        d.time = w[W_TIME]
+        self.resync_due = bool(w[W_LAST_FREE])  # else the last step was mj_step's
+        veh._data.time = w[W_TIME]
+
+    def resync(self) -> None:
+        """MuJoCo's derived data as ``mj_step`` would have left it after the last free step:
+        ``mj_forward`` at the state before that step, then the current state put back, and the
+        gyro, accelerometer and body rotation the free step computed (what the next firmware
+        tick reads). Skipped if the state was changed since (the changer recomputes it)."""
+        if not self.resync_due:
+            return
+        self.resync_due = False
+        veh = self.veh
+        d = veh._data
+        w = self.w
+        if not _unchanged(w, self.q, self.v, self.act, self.iopt):
+            return
+        t = d.time
+        d.time = t - veh.dt
+        swap_state(w, self.q, self.v, self.act, self.sens, self.xm, self.iopt, True)
+        mujoco.mj_forward(veh.model, d)
+        swap_state(w, self.q, self.v, self.act, self.sens, self.xm, self.iopt, False)
+        d.time = t
+
+    def mujoco_path(self) -> None:
+        """Before the default path steps: the resync (its first tick reads MuJoCo's state)."""
+        if self.resync_due:
+            self.resync()
+
+
+@njit
+def _unchanged(w, q, v, act, iopt) -> bool:
+    """Whether the vehicle's state is still what the last free step left."""
+    p, a0 = W_POST, iopt[ak.I_ACT0]
+    for j in range(7):
+        if q[j] != w[p + j]:
+            return False
+    for j in range(6):
+        if v[j] != w[p + 7 + j]:
+            return False
+    for j in range(4):
+        if act.shape[0] > a0 + j and act[a0 + j] != w[p + 13 + j]:
+            return False
+    return True
 
 
 @njit

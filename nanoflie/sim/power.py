@@ -26,6 +26,8 @@ import math
 from dataclasses import dataclass, replace
 from typing import Literal
 
+import numpy as np
+
 from nanoflie.config import bounded
 from nanoflie.models.specs import YAW_TORQUE_PER_THRUST_M
 
@@ -147,12 +149,21 @@ def ocv(soc: float) -> float:
 
 
 class Battery:
+    """The cell; its state (charge, loaded voltage, current) lives in the float array ``s``
+    (layout ``B_*`` of :mod:`nanoflie.sim.airframe_kernels`), which a compiled loop steps in
+    place."""
+
     def __init__(self, opts: BatteryOptions, camera_powered: bool):
         self.opts = opts
         self.camera_powered = camera_powered
+        self.s = np.zeros(3)
         self.soc = opts.initial_soc
         self.current_a = opts.electronics_current_a
         self.vbat = ocv(self.soc) - opts.internal_resistance_ohm * self.current_a
+
+    soc = property(lambda self: float(self.s[0]), lambda self, x: self.s.__setitem__(0, x))
+    vbat = property(lambda self: float(self.s[1]), lambda self, x: self.s.__setitem__(1, x))
+    current_a = property(lambda self: float(self.s[2]), lambda self, x: self.s.__setitem__(2, x))
 
     def update(self, rotor_thrusts_n: tuple[float, ...] | list[float], dt: float) -> float:
         """Advance by ``dt`` with the present rotor thrusts; returns the loaded voltage."""

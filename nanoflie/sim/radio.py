@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+import numpy as np
+
 from nanoflie.config import bounded
 from nanoflie.messages import Setpoint
 from nanoflie.rng import RandomStreams
@@ -25,6 +27,9 @@ TELEMETRY_BYTES: dict[str, int] = {
 }
 
 TelemetrySource = Callable[[float], object | None]
+
+#: The telemetry kinds, in the order a tick samples them (the rows of ``Radio.schedule``).
+TELEMETRY_KINDS = ("attitude", "imu", "baro", "battery")
 
 
 @dataclass(frozen=True)
@@ -53,15 +58,13 @@ class Radio:
         self.uplink: DelayLine[Setpoint] = DelayLine(link, rngs.uplink)
         self.downlink: DelayLine[object] = DelayLine(link, rngs.downlink)
         self._sources = dict(sources)
-        self._due: dict[str, tuple[float, float]] = {}
-        for name, hz in (
-            ("attitude", telemetry.attitude_hz),
-            ("imu", telemetry.imu_hz),
-            ("baro", telemetry.baro_hz),
-            ("battery", telemetry.battery_hz),
-        ):
+        # One row per kind of TELEMETRY_KINDS: next sample time, period, enabled (0/1); a
+        # float array, so that a compiled loop (nanoflie.sim.fast_step) can keep the schedule.
+        self.schedule = np.zeros((len(TELEMETRY_KINDS), 3))
+        rates = (telemetry.attitude_hz, telemetry.imu_hz, telemetry.baro_hz, telemetry.battery_hz)
+        for row, hz in zip(self.schedule, rates, strict=True):
             if hz > 0:
-                self._due[name] = (0.0, 1.0 / hz)
+                row[:] = 0.0, 1.0 / hz, 1.0
         self.downlink_bytes_s = self._downlink_load()
         self.downlink.set_downlink_load(self.downlink_bytes_s)
         self.uplink.set_downlink_load(self.downlink_bytes_s)
@@ -69,9 +72,14 @@ class Radio:
     def _downlink_load(self) -> float:
         """Bytes per second the configured telemetry puts on the radio."""
         total = 0.0
-        for name, (_, period) in self._due.items():
-            total += (TELEMETRY_BYTES[name] + self.link_options.packet_overhead_b) / period
+        for name, (_, period, on) in zip(TELEMETRY_KINDS, self.schedule.tolist(), strict=True):
+            if on:
+                total += (TELEMETRY_BYTES[name] + self.link_options.packet_overhead_b) / period
         return total
+
+    def due(self, name: str) -> bool:
+        """Whether telemetry kind ``name`` is scheduled."""
+        return bool(self.schedule[TELEMETRY_KINDS.index(name), 2])
 
     def send(self, t: float, setpoint: Setpoint) -> None:
         """A setpoint sent from the host at ``t``."""
@@ -86,15 +94,15 @@ class Radio:
 
         The link load of the configured telemetry, and so the latency, stays as configured.
         """
-        self._due = {}
+        self.schedule[:, 2] = 0.0
 
     def telemetry_tick(self, t: float) -> None:
         """Sample and push every telemetry kind that is due at ``t``."""
-        due = self._due
-        for name, (t_next, period) in due.items():
-            if t < t_next:
+        sched = self.schedule
+        for i, (t_next, period, on) in enumerate(sched.tolist()):
+            if not on or t < t_next:
                 continue
-            due[name] = (t_next + period, period)
-            msg = self._sources[name](t)
+            sched[i, 0] = t_next + period
+            msg = self._sources[TELEMETRY_KINDS[i]](t)
             if msg is not None:
                 self.downlink.push(t, msg)

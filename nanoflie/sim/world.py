@@ -8,6 +8,7 @@ of another one on the same ``model`` and ``data``.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -72,9 +73,17 @@ class World:
         self.model = mujoco.MjModel.from_xml_string(xml, mjcf_root.get_assets())
         self.model.opt.timestep = options.physics_dt
         self.data = mujoco.MjData(self.model)
+        # Set by a vehicle on the compiled path (nanoflie.sim.fast_step), which leaves MuJoCo's
+        # derived data (body poses, contacts) to be recomputed when someone reads them.
+        self.resync_hook: Callable[[], None] | None = None
         self._index_vehicle(self.prefix)
         self._measure_rotors()
         self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
+
+    def sync(self) -> None:
+        """Bring ``data``'s derived quantities up to date before reading them (rendering)."""
+        if self.resync_hook is not None:
+            self.resync_hook()
 
     def for_vehicle(self, prefix: str) -> World:
         """The same compiled world (``model``, ``data``), naming the vehicle ``prefix``."""
@@ -159,7 +168,13 @@ class ContactGate:
     collidable bodies (mocap clutter) keep contacts on.
     """
 
-    def __init__(self, world: World, margin_m: float = 0.03, speed_margin_m_s: float = 3.0):
+    def __init__(
+        self,
+        world: World,
+        margin_m: float = 0.03,
+        speed_margin_m_s: float = 3.0,
+        state: np.ndarray | None = None,
+    ):
         m, d = world.model, world.data
         self.model = m
         self.margin_m = margin_m
@@ -192,8 +207,13 @@ class ContactGate:
         # A shared model may still have contacts off from an earlier vehicle's gate (an env's
         # previous episode): start from contacts on, as this gate believes.
         m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        # contacts off (0/1), the next check's time: a float pair a compiled loop may share
+        self.s = np.zeros(2) if state is None else state
         self._off = False
         self._recheck_t = -1.0
+
+    _off = property(lambda self: self.s[0] != 0.0, lambda self, x: self.s.__setitem__(0, x))
+    _recheck_t = property(lambda self: float(self.s[1]), lambda self, x: self.s.__setitem__(1, x))
 
     def clearance(self, p: np.ndarray) -> float:
         """Distance from ``p`` (the vehicle origin) to the nearest static collision geometry."""

@@ -73,6 +73,7 @@ class SimDepthStream:
         rig_opts = kinect_rig_options(o)
         self.rig = KinectRig(world.model, CAMERA, rig_opts, rng)
         self._data = world.data
+        self._world = world
         ids = clutter_mocap_ids(world.model, len(o.clutter))
         self._clutter = [(obj.track, mid) for obj, mid in zip(o.clutter, ids, strict=True)]
         self._period = 1.0 / o.rate_hz
@@ -91,6 +92,7 @@ class SimDepthStream:
             self._data.mocap_pos[mid] = track_position(track, t)
         if t >= self._next_capture - 1e-9:
             t0 = time.perf_counter()
+            self._world.sync()
             self._pending.append(self.rig.render(self._data))
             self.render_ms.append(1e3 * (time.perf_counter() - t0))
             while self._next_capture <= t + 1e-9:
@@ -122,6 +124,7 @@ class SimPalStream:
 
         self.camera = PalCamera(world.model, vo.camera_name, vo.camera, rng)
         self._data = world.data
+        self._world = world
         self._vehicle = vehicle
         self._truth = truth
         self._start_s = vo.start_s
@@ -155,6 +158,7 @@ class SimPalStream:
     def _render(self, t: float) -> None:
         cam = self.camera
         w0 = time.perf_counter()
+        self._world.sync()
         if self._older is None:
             self._older = cam.render_field(self._data, cam.options.older_parity)
             self._next_field_t = self._next_field_t + cam.options.field_dt

@@ -44,6 +44,14 @@ def test_fly_hover_mocap_on_both_paths():
     assert va.rotor_thrust == pytest.approx(vb.rotor_thrust, abs=1e-6)
     assert vb.firmware.imu.i == va.firmware.imu.i
     assert len(vb.radio.downlink._q) == len(va.radio.downlink._q)
+    # The telemetry the compiled call records is sent as the radio's own tick sends it.
+    for (ta, ma), (tb, mb) in zip(va.radio.downlink._q, vb.radio.downlink._q, strict=True):
+        assert type(ma) is type(mb) and ta == pytest.approx(tb, abs=1e-12)
+        for fa, fb in zip(dataclasses.astuple(ma), dataclasses.astuple(mb), strict=True):
+            assert np.asarray(fb) == pytest.approx(np.asarray(fa), abs=1e-6)
+    assert va.radio.schedule.tolist() == vb.radio.schedule.tolist()
+    assert len(ref.log.vbat) > 100  # the host's view of the battery telemetry
+    assert np.asarray(ff.log.vbat) == pytest.approx(np.asarray(ref.log.vbat), abs=1e-9)
 
 
 def test_physics_option_is_validated():

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from nanoflie.messages import Setpoint
 from nanoflie.sim.firmware.stabilizer import AttitudeCommand
 
@@ -27,14 +29,59 @@ class CommanderOptions:
     shutdown_timeout_s: float = 2.0
 
 
+_WATCHDOG = ("inactive", "active", "levelled", "shutdown")
+
+
 class Commander:
+    """The commander; its state lives in the float array ``s`` (see below) so that a compiled
+    loop (:mod:`nanoflie.sim.fast_step`) can step it in place.
+
+    ``s``: has a setpoint (0/1), its arrival time, roll, wire pitch, yaw rate, thrust, thrust
+    locked (0/1), watchdog state (index into ``inactive, active, levelled, shutdown``); the
+    layout ``C_*`` of :mod:`nanoflie.sim.airframe_kernels`.
+    """
+
     def __init__(self, options: CommanderOptions | None = None):
         self.options = options or CommanderOptions()
-        self.thrust_locked = True
-        self._last_t: float | None = None
-        self._wire = (0.0, 0.0, 0.0, 0)
-        self.watchdog_state = "inactive"  # inactive | active | levelled | shutdown
+        self.s = np.zeros(8)
+        self.s[6] = 1.0  # thrust locked until a setpoint with thrust 0 arrives
 
+    # -- the state, by name ---------------------------------------------------------------
+    @property
+    def thrust_locked(self) -> bool:
+        return self.s[6] != 0.0
+
+    @thrust_locked.setter
+    def thrust_locked(self, locked: bool) -> None:
+        self.s[6] = 1.0 if locked else 0.0
+
+    @property
+    def _last_t(self) -> float | None:
+        s = self.s
+        return float(s[1]) if s[0] != 0.0 else None
+
+    @_last_t.setter
+    def _last_t(self, t: float | None) -> None:
+        self.s[0:2] = (0.0, 0.0) if t is None else (1.0, t)
+
+    @property
+    def _wire(self) -> tuple[float, float, float, int]:
+        roll, pitch, yawrate, thrust = self.s[2:6].tolist()
+        return roll, pitch, yawrate, int(thrust)
+
+    @_wire.setter
+    def _wire(self, wire: tuple[float, float, float, int]) -> None:
+        self.s[2:6] = wire
+
+    @property
+    def watchdog_state(self) -> str:
+        return _WATCHDOG[int(self.s[7])]
+
+    @watchdog_state.setter
+    def watchdog_state(self, state: str) -> None:
+        self.s[7] = _WATCHDOG.index(state)
+
+    # -- packets in, the stabiliser's command out -----------------------------------------
     def receive_wire(
         self, t: float, roll: float, pitch_wire: float, yawrate: float, thrust: int
     ) -> None:
@@ -42,10 +89,10 @@ class Commander:
         if not all(map(_finite, (roll, pitch_wire, yawrate))):
             return  # the firmware would fly NaN; we drop the packet instead
         thrust = int(thrust) & 0xFFFF
-        if self.thrust_locked and thrust == 0:
-            self.thrust_locked = False
-        self._wire = (roll, pitch_wire, yawrate, thrust)
-        self._last_t = t
+        s = self.s
+        if s[6] != 0.0 and thrust == 0:
+            s[6] = 0.0
+        s[0:6] = (1.0, t, roll, pitch_wire, yawrate, thrust)
 
     def receive(self, sp: Setpoint, t: float | None = None) -> None:
         """A setpoint in cflib's user convention (as ``commander.send_setpoint`` takes it)."""
@@ -55,21 +102,22 @@ class Commander:
 
     def command(self, t: float) -> AttitudeCommand:
         """The stabiliser's view of the current setpoint at time ``t``."""
-        if self._last_t is None:
-            self.watchdog_state = "inactive"
+        s = self.s
+        if s[0] == 0.0:
+            s[7] = 0.0  # inactive
             return AttitudeCommand(0.0, 0.0, 0.0, 0.0)
-        age = t - self._last_t
-        roll, pitch, yawrate, thrust = self._wire
+        last_t, roll, pitch, yawrate, thrust = s[1:6].tolist()
+        age = t - last_t
         if age > self.options.shutdown_timeout_s:
-            self.watchdog_state = "shutdown"
-            self.thrust_locked = True
+            s[7] = 3.0  # shutdown
+            s[6] = 1.0
             return AttitudeCommand(0.0, 0.0, 0.0, 0.0)
         if age > self.options.stabilize_timeout_s:
-            self.watchdog_state = "levelled"
+            s[7] = 2.0  # levelled
             roll = pitch = yawrate = 0.0
         else:
-            self.watchdog_state = "active"
-        if self.thrust_locked or thrust < THRUST_MIN:
+            s[7] = 1.0  # active
+        if s[6] != 0.0 or thrust < THRUST_MIN:
             thrust = 0
         elif thrust > THRUST_MAX:
             thrust = THRUST_MAX
