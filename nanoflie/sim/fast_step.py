@@ -157,6 +157,7 @@ class FastStepper:
         self.act, self.ctrl, self.sens = d.act, d.ctrl, d.sensordata  # MjData's own buffers
         self.ist = np.zeros(S_SIZE, dtype=np.int64)
         self.dist = np.zeros((4, 6))
+        self._dist_rows: dict[int, np.ndarray] = {}  # by the interval's number of 100 Hz ticks
         self.w = np.zeros(W_SIZE)
         self.tbuf = np.zeros((TEL_CAP, 9))
         self.steps_free = 0  # physics steps taken by the free-flight step (the rest: mj_step)
@@ -258,13 +259,11 @@ class FastStepper:
         """The disturbance after each 100 Hz tick of the interval, stepped ahead."""
         div = af.aero_div
         n = (k_end - 1) // div - (k0 - 1) // div
-        if n > len(self.dist):
-            self.dist = np.zeros((n, 6))
-        dist, rows = af.disturbance, self.dist
-        for j in range(n):
-            dist.step()
-            g, wi, tq = dist._gust, dist.wind, dist.torque  # wind_velocity(), torque
-            rows[j] = (wi[0] + g[0], wi[1] + g[1], wi[2] + g[2], tq[0], tq[1], tq[2])
+        rows = self._dist_rows.get(n)
+        if rows is None:
+            rows = self._dist_rows[n] = np.zeros((n, 6))
+        af.disturbance.take(rows)
+        self.dist = rows
 
     def _send_telemetry(self) -> None:
         """What the call recorded, sent as the radio's sources would have sent it."""
