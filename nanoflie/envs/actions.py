@@ -41,6 +41,15 @@ def action_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
 
 
+def clip_action(action) -> list[float]:
+    """The action as floats clipped to [-1, 1]; NaN reads as -1 (the lowest command)."""
+    if type(action) is np.ndarray and action.ndim == 1 and action.dtype.kind == "f":
+        vals = action.tolist()
+    else:
+        vals = [float(x) for x in action]
+    return [1.0 if x > 1.0 else (x if x >= -1.0 else -1.0) for x in vals]
+
+
 def thrust_from_unit(a: float, lim: ActionLimits) -> int:
     """[-1, 1] to the commander's uint16 thrust, linear between the two limits."""
     return int(lim.thrust_min_pwm + 0.5 * (a + 1.0) * (lim.thrust_max_pwm - lim.thrust_min_pwm))

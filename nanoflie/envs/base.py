@@ -16,7 +16,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.error import ResetNeeded
 
-from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.envs import actions as act
 from nanoflie.envs.airborne import (
     StartState,
@@ -26,7 +25,13 @@ from nanoflie.envs.airborne import (
     sample_start,
     spawn_streams,
 )
-from nanoflie.envs.observations import IdealPose, MocapPose, obs_bounds, observation_space
+from nanoflie.envs.observations import (
+    IdealPose,
+    MocapPose,
+    obs_bounds,
+    observation,
+    observation_space,
+)
 from nanoflie.envs.options import (
     ACTION_LEVELS,
     OBSERVATION_SOURCES,
@@ -38,6 +43,11 @@ from nanoflie.envs.options import (
     load_env_options,
 )
 from nanoflie.envs.tasks import GoalState, Task, crash_reason, shaped_reward
+from nanoflie.sim.onboard_tick import V_ACC, V_EULER, V_GYRO
+
+# The firmware's gyro, accelerometer and attitude lie side by side; the env reads all nine at once.
+if (V_ACC, V_EULER) != (V_GYRO + 3, V_GYRO + 6):
+    raise ImportError("nanoflie.sim.onboard_tick: gyro, acc and euler are no longer adjacent")
 
 
 class FlightEnv(gym.Env):
@@ -77,6 +87,7 @@ class FlightEnv(gym.Env):
         self._renderer = None
         self.vehicle = None
         self._pose = None
+        self._goal: GoalState | None = None
         self._k = 0
 
     # -- gymnasium API ---------------------------------------------------------------------
@@ -119,45 +130,30 @@ class FlightEnv(gym.Env):
         else:
             self._pose = IdealPose(veh)
         self._k = 0
-        self._goal = self.task.goal(0.0)
-        self._bounds = self._factory.world.bounds_lo, self._factory.world.bounds_hi
-        p = veh.truth().p_BinW.tolist()
-        return self._observe(), self._info(None, p)
+        self._bind_state(veh)
+        self._set_goal(self.task.goal(0.0))
+        return self._observe(), self._info(veh.t, None, self._qpos[:3].tolist())
 
     def step(self, action):
         veh = self.vehicle
         if veh is None:
             raise ResetNeeded("call reset() before step()")
-        a = [min(1.0, max(-1.0, float(x))) for x in action]
-        t = veh.t
-        level = self.action_level
-        lim = self.options.actions
-        if level == "setpoint":
-            veh.send_setpoint(act.setpoint_from_action(t, a, lim))
-        elif level == "rates":
-            veh.send_setpoint(act.rate_packet_from_action(t, a, lim))
-        else:
-            veh.hold_motors(act.pwm_from_action(a, lim))
+        a = act.clip_action(action)
+        self._actuate(veh.t, a)
         self._k += 1
-        t_end = self._k * self.control_dt
-        self._pose.advance(t_end)
-        s = veh.truth()
-        t = s.t
-        p, q = s.p_BinW.tolist(), s.q_WtoB_wxyz.tolist()
-        lo, hi = self._bounds
-        crash = crash_reason(p, q, veh.data.ncon, lo, hi, self.task.crash_options)
-        bonus = self.task.update(t, p, self.control_dt)
-        goal = self.task.goal(t)
-        self._goal = goal
-        reward = shaped_reward(
-            p, s.v_BinW.tolist(), s.omega_B.tolist(), goal, a,
-            self.task.reward_options,
-        ) + bonus
+        self._pose.advance(self._k * self.control_dt)
+        t = veh.t
+        p, q, v, w = self._true_state()
+        task = self.task
+        crash = crash_reason(p, q, veh.ncon, self._room_lo, self._room_hi, task.crash_options)
+        bonus = task.update(t, p, self.control_dt)
+        self._set_goal(task.goal(t))
+        reward = shaped_reward(p, v, w, self._goal, a, task.reward_options) + bonus
         terminated = crash is not None
         if terminated:
-            reward -= self.task.reward_options.crash_penalty
+            reward -= task.reward_options.crash_penalty
         truncated = not terminated and self._k >= self._n_steps
-        return self._observe(), reward, terminated, truncated, self._info(crash, p)
+        return self._observe(), reward, terminated, truncated, self._info(t, crash, p)
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -179,6 +175,16 @@ class FlightEnv(gym.Env):
             self._renderer = None
 
     # -- internals ---------------------------------------------------------------------------
+    def _actuate(self, t: float, a: list[float]) -> None:
+        """The clipped action to the vehicle, at the action level: a radio packet or motor PWMs."""
+        level, lim = self.action_level, self.options.actions
+        if level == "setpoint":
+            self.vehicle.send_setpoint(act.setpoint_from_action(t, a, lim))
+        elif level == "rates":
+            self.vehicle.send_setpoint(act.rate_packet_from_action(t, a, lim))
+        else:
+            self.vehicle.hold_motors(act.pwm_from_action(a, lim))
+
     def _setup_actuation(self, veh, hover_pwm: float) -> None:
         """The level's command mode; hover to start: held motors, or a primed commander."""
         veh.set_command_mode(act.COMMAND_MODE[self.action_level])
@@ -202,34 +208,46 @@ class FlightEnv(gym.Env):
             thrust *= self.vehicle.battery.vbat / 4.2
         return np.array([0.0, 0.0, 0.0, act.unit_from_thrust(thrust, lim)], dtype=np.float32)
 
-    def _observe(self) -> np.ndarray:
-        veh = self.vehicle
-        g = veh.gyro_deg
-        a = veh.acc_g
-        r, p, y = veh.euler
-        goal = self._goal
-        gp, gv = goal.p_BinW, goal.v_BinW
-        vals = self._pose.pose()
-        vals += [
-            g[0] * RAD_PER_DEG, g[1] * RAD_PER_DEG, g[2] * RAD_PER_DEG,
-            a[0] * GRAVITY_M_S2, a[1] * GRAVITY_M_S2, a[2] * GRAVITY_M_S2,
-            r * RAD_PER_DEG, -p * RAD_PER_DEG, y * RAD_PER_DEG,
-            gp[0], gp[1], gp[2], gv[0], gv[1], gv[2], goal.yaw_rad,
-        ]
-        obs = np.array(vals, dtype=np.float32)
-        np.maximum(obs, self._lo, out=obs)
-        np.minimum(obs, self._hi, out=obs)
-        return obs
+    def _bind_state(self, veh) -> None:
+        """What step() reads, bound once per episode: views of the body's qpos and qvel in the
+        airframe's ``MjData`` (what ``vehicle.truth()`` copies; never ``vehicle.data``, which
+        would bring MuJoCo's derived data up to date), the firmware's variables, the room."""
+        d, w = veh.airframe.data, veh.world
+        qa, va = w.qpos_adr, w.qvel_adr
+        self._qpos = d.qpos[qa : qa + 7]  # p_BinW, q_WtoB_wxyz
+        self._qvel = d.qvel[va : va + 6]  # v_BinW, omega_B
+        self._onboard = veh.firmware.state[V_GYRO : V_EULER + 3]  # gyro, acc, euler (9)
+        self._room_lo, self._room_hi = w.bounds_lo.tolist(), w.bounds_hi.tolist()
 
-    def _info(self, crash: str | None, p: list[float]) -> dict[str, Any]:
+    def _true_state(self) -> tuple[list[float], list[float], list[float], list[float]]:
+        """p_BinW, q_WtoB_wxyz, v_BinW, omega_B now, as lists (what vehicle.truth() holds)."""
+        qp = self._qpos.tolist()
+        qv = self._qvel.tolist()
+        return qp[:3], qp[3:], qv[:3], qv[3:]
+
+    def _set_goal(self, goal: GoalState) -> None:
+        """The task's goal; its seven observation values are rebuilt only when it changes."""
+        if goal is not self._goal:
+            self._goal = goal
+            gp, gv = goal.p_BinW, goal.v_BinW
+            self._goal_obs = np.array([gp[0], gp[1], gp[2], gv[0], gv[1], gv[2], goal.yaw_rad])
+
+    def _observe(self) -> np.ndarray:
+        """The pose source's ten values, then the onboard IMU and attitude, then the goal."""
+        pq, v = self._pose.observed(self._qpos, self._qvel)
+        return observation(pq, v, self._onboard, self._goal_obs, self._lo, self._hi)
+
+    def _info(self, t: float, crash: str | None, p: list[float]) -> dict[str, Any]:
         """t, the crash reason ("" if none), the true position and its distance to the goal."""
         info = {
-            "t": self.vehicle.t,
+            "t": t,
             "crash": crash or "",
             "p_BinW": np.array(p),
             "error_m": math.dist(p, self._goal.p_BinW),
         }
-        info.update(self.task.info())
+        extra = self.task.info()
+        if extra:
+            info.update(extra)
         return info
 
 

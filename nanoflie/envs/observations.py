@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
+from nanoflie.jit import njit
 from nanoflie.sim.mocap import MocapOptions, MocapSource
 
 GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)  # MPU-6050 at +/-2000 deg/s
@@ -74,6 +75,35 @@ def obs_slice(name: str) -> slice:
     raise KeyError(f"no observation field {name!r}; fields: {names}")
 
 
+@njit
+def observation(pq, v, onboard, goal, lo, hi):  # pragma: no cover - compiled
+    """The observation (float32, clipped to ``lo`` .. ``hi``), as in :data:`OBS_FIELDS`.
+
+    ``pq``: p_BinW and q_WtoB_wxyz (7); ``v``: v_BinW (its first 3); ``onboard``: the
+    firmware's gyro (deg/s), accelerometer (g) and roll, pitch (+nose up), yaw (deg); ``goal``:
+    goal_p_BinW, goal_v_BinW, goal_yaw (7).
+    """
+    out = np.empty(OBS_SIZE, dtype=np.float32)
+    for i in range(3):
+        out[i] = pq[i]
+        out[3 + i] = v[i]
+        out[10 + i] = onboard[i] * RAD_PER_DEG
+        out[13 + i] = onboard[3 + i] * GRAVITY_M_S2
+    for i in range(4):
+        out[6 + i] = pq[3 + i]
+    out[16] = onboard[6] * RAD_PER_DEG
+    out[17] = -onboard[7] * RAD_PER_DEG  # +nose down, as the setpoint's pitch
+    out[18] = onboard[8] * RAD_PER_DEG
+    for i in range(7):
+        out[19 + i] = goal[i]
+    for i in range(OBS_SIZE):
+        if out[i] < lo[i]:
+            out[i] = lo[i]
+        elif out[i] > hi[i]:
+            out[i] = hi[i]
+    return out
+
+
 class IdealPose:
     """The true state, read after each step."""
 
@@ -89,6 +119,10 @@ class IdealPose:
         """p_BinW, v_BinW, q_WtoB_wxyz as ten floats."""
         s = self._v.truth()
         return s.p_BinW.tolist() + s.v_BinW.tolist() + s.q_WtoB_wxyz.tolist()
+
+    def observed(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pose part of the observation from the body's qpos (7) and qvel: those."""
+        return qpos, qvel
 
 
 class MocapPose:
@@ -107,6 +141,11 @@ class MocapPose:
         self._t: float | None = None
 
     def advance(self, t_end: float) -> None:
+        """Step the vehicle to ``t_end``, stopping at each sample time to take the sample.
+
+        A sample that arrives on the way is taken at the next stop: what the observation
+        holds at ``t_end`` is the same, and the vehicle runs in fewer, longer intervals.
+        """
         veh, src = self._v, self.source
         dt = veh.dt
         while True:
@@ -117,7 +156,7 @@ class MocapPose:
                 self._take(pose.t, pose.p_BinW, pose.q_WtoB_wxyz)
             if t >= t_end - 1e-9:
                 return
-            t_next = min(src.next_sample_t, src.next_arrival_t(), t_end)
+            t_next = min(src.next_sample_t, t_end)
             steps = max(1, int(math.ceil((t_next - t) / dt - 1e-6)))
             veh.step_until(t + steps * dt)
 
@@ -132,3 +171,7 @@ class MocapPose:
 
     def pose(self) -> list[float]:
         return self._p + self._vel + self._q
+
+    def observed(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`pose` as (p and q, v) arrays; the true ``qpos`` and ``qvel`` are not seen."""
+        return np.array(self._p + self._q), np.array(self._vel)

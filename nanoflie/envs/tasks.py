@@ -32,12 +32,14 @@ def tilt_deg(q_wxyz: list[float]) -> float:
 def crash_reason(
     p: list[float], q: list[float], ncon: int, lo: np.ndarray, hi: np.ndarray, opts: CrashOptions
 ) -> str | None:
-    """Why the episode must end as a crash, or None."""
+    """Why the episode must end as a crash, or None (``lo``, ``hi``: the room, lists or arrays)."""
     if not math.isfinite(p[0] + p[1] + p[2] + q[0] + q[1] + q[2] + q[3]):
         return "diverged: non-finite state"
-    for i, axis in enumerate("xyz"):
-        if p[i] < lo[i] or p[i] > hi[i]:
-            return f"left the room in {axis} at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m"
+    x, y, z = p[0], p[1], p[2]
+    if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]):
+        for i, axis in enumerate("xyz"):
+            if p[i] < lo[i] or p[i] > hi[i]:
+                return f"left the room in {axis} at ({x:.2f}, {y:.2f}, {z:.2f}) m"
     up_z = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # body z . world z = cos(tilt)
     if up_z < math.cos(math.radians(opts.max_tilt_deg)):
         return f"crashed: tilted {tilt_deg(q):.0f} deg"
