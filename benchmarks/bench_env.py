@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import cProfile
 import io
+import os
 import pstats
 import time
 
@@ -91,8 +92,6 @@ def bench_vector_env(
     ``physics="freeflight"``: the compiled free-flight step while the contact gate has the
     contacts off (MuJoCo near anything the vehicle could touch).
     """
-    import os
-
     import gymnasium
 
     import nanoflie.envs  # noqa: F401  (registers the envs)
@@ -138,17 +137,25 @@ def bench_vector_env(
 
 
 def bench_env(
-    seconds: float = 10.0, profile: bool = False, top: int = 20, num_envs: tuple[int, ...] = ()
+    seconds: float = 10.0,
+    profile: bool = False,
+    top: int = 20,
+    num_envs: tuple[int, ...] = (),
+    physics: str = "mujoco",
 ) -> dict:
+    """The single env on ``physics`` (and, for ``mujoco``, the same on ``freeflight`` under
+    ``"freeflight"``); ``num_envs`` adds the vector env at those batch sizes."""
     from nanoflie.envs.hover import HoverEnv
 
-    env = HoverEnv(action_level="setpoint", observation_source="ideal")
+    env = HoverEnv(action_level="setpoint", observation_source="ideal", config={"physics": physics})
     env.reset(seed=0)  # builds the world outside the timing
+    env.step(env.hover_action)  # the compiled kernels load outside the timing
     rng = np.random.default_rng(0)
     steps, resets, wall = _run(env, seconds, rng)
     sim_s = steps * env.control_dt
     out = {
         "env": "nanoflie/Hover-v0",
+        "physics": physics,
         "action_level": "setpoint",
         "observation_source": "ideal",
         "control_hz": env.options.control_hz,
@@ -170,7 +177,10 @@ def bench_env(
         _run(env, min(seconds, 5.0), rng)
         prof.disable()
         out["profile_top_own_time"] = _profile_table(prof, top)
+    out["load_average"] = [round(x, 2) for x in os.getloadavg()]
     env.close()
+    if physics == "mujoco":
+        out["freeflight"] = bench_env(seconds, physics="freeflight")
     if num_envs:
         out["vector"] = [bench_vector_env(n, min(seconds, 5.0)) for n in num_envs]
     return out

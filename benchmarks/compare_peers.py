@@ -2,7 +2,7 @@
 
 Measured in one run on one machine, with the load average beside each figure:
 
-- nanoflie ``Hover-v0``: the single env (50 Hz control) and the native vector env
+- nanoflie ``Hover-v0``: the single env (50 Hz control, on both physics paths) and the native vector env
   (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``) at each batch size,
   with MuJoCo stepping every vehicle (``physics="mujoco"``) and with the compiled free-flight
   step while the contact gate has the contacts off (``physics="freeflight"``);
@@ -143,13 +143,14 @@ def nanoflie_figures(sizes: list[int], seconds: float) -> list[dict]:
     out = [
         {
             "peer": "nanoflie",
-            "env": "Hover-v0 (single env)",
+            "env": f"Hover-v0 (single env, {s['physics']})",
             "num_envs": 1,
-            "control_hz": single["control_hz"],
-            "steps_per_s": single["steps_per_s"],
-            "sim_s_per_wall_s": single["realtime_factor"],
-            "load_average": _load(),
+            "control_hz": s["control_hz"],
+            "steps_per_s": s["steps_per_s"],
+            "sim_s_per_wall_s": s["realtime_factor"],
+            "load_average": s["load_average"],
         }
+        for s in (single, single["freeflight"])
     ]
     for n, physics in [(n, ph) for ph in ("mujoco", "freeflight") for n in sizes]:
         v = bench_vector_env(n, seconds, physics=physics)
