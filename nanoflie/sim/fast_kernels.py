@@ -9,6 +9,7 @@ state around the resync of MuJoCo's derived data.
 
 from __future__ import annotations
 
+from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.jit import njit
 from nanoflie.sim import airframe_kernels as ak
 from nanoflie.sim.airframe_kernels import (
@@ -39,6 +40,7 @@ S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_TN, S_SIZE = range(9)
 # accelerometer and rotation kept over the resync (15), the state after the last free step
 # (17), the uplink queue (arrival, roll, pitch, yaw rate, thrust).
 W_PREV, W_LAST_FREE, W_TIME, W_NCON, W_NFREE, W_SAVE, W_POST = 0, 17, 18, 19, 20, 21, 36
+W_NFREE_ALL = 53  # the free steps taken in all intervals
 W_Q, Q_CAP = 64, 16
 W_SIZE = W_Q + 5 * Q_CAP
 # Telemetry recorded in the call (rows: time, kind, values), sent when it returns.
@@ -48,10 +50,13 @@ K_ATTITUDE, K_IMU, K_BARO, K_BATTERY = range(4)  # nanoflie.sim.radio.TELEMETRY_
 
 @njit
 def free_run(
-    ist, w, c, bat, h, rt, dist, sched, tbuf, k_end, imu_buf, V, fus, pid, gains, out, imu_p, q,
-    v, act, ctrl, xf, sens, xm, opt, iopt, ffp, tables, planes, boxes,
+    ist, w, c, bat, h, rt, sched, tbuf, start, k_end, qn, dflags, dist, imu_buf, imu_i, V, fus,
+    pid, gains, out, imu_p, q, v, act, ctrl, xf, sens, xm, opt, iopt, ffp, tables, planes, boxes,
 ) -> int:  # fmt: skip
     """Steps ``ist[S_K]`` .. ``k_end - 1`` from phase ``ist[S_PHASE]``; returns an ``ST_*``.
+
+    ``start`` >= 0 begins an interval at that step: ``qn`` setpoints queued in ``w``, the IMU at
+    row ``imu_i``, the model's disable flags ``dflags`` (else the call resumes the interval).
 
     Phases of a step: 0 uplink, 1 firmware tick, 2 the 100 Hz tick, 3 telemetry, 4 physics.
     ``c``, ``bat``, ``h``, ``rt``: the commander's, battery's and airframe's state arrays and
@@ -59,6 +64,10 @@ def free_run(
     recorded; ``q``, ``v``: the vehicle's qpos (7) and qvel (6); ``xf``, ``xm``: its applied
     wrench and rotation.
     """
+    if start >= 0:
+        ist[S_K], ist[S_PHASE], ist[S_QI], ist[S_QN] = start, 0, 0, qn
+        ist[S_IMU], ist[S_DPOS], ist[S_DFLAGS], ist[S_TN] = imu_i, 0, dflags, 0
+        w[W_NFREE] = 0.0
     dt = opt[ak.OPT_DT]
     dfl = ist[S_DFLAGS : S_DFLAGS + 1]
     ga, aa, c0, a0 = iopt[ak.I_GYRO], iopt[ak.I_ACC], iopt[ak.I_CTRL0], iopt[ak.I_ACT0]
@@ -148,9 +157,10 @@ def _telemetry(t, sched, tbuf, ist, V, fus, bat) -> bool:
         if i == K_ATTITUDE:
             r[2:5] = V[V_EULER : V_EULER + 3]
             r[5:9] = fus[0:4]
-        elif i == K_IMU:
-            r[2:5] = V[V_GYRO : V_GYRO + 3]
-            r[5:8] = V[V_ACC : V_ACC + 3]
+        elif i == K_IMU:  # as ImuSample carries them: rad/s and m/s^2
+            for j in range(3):
+                r[2 + j] = V[V_GYRO + j] / DEG_PER_RAD
+                r[5 + j] = V[V_ACC + j] * GRAVITY_M_S2
         else:
             r[2], r[3], r[4] = bat[ak.B_VBAT], bat[ak.B_SOC], bat[ak.B_CUR]
         n += 1
@@ -176,6 +186,7 @@ def _free_step(w, q, v, act, a0, ctrl, c0, xf, ffp, sens, ga, aa, xm, dt) -> Non
     w[W_LAST_FREE] = 1.0
     w[W_TIME] += dt
     w[W_NFREE] += 1.0
+    w[W_NFREE_ALL] += 1.0
 
 
 @njit

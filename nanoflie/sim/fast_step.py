@@ -46,13 +46,13 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.messages import Attitude, ImuSample
 from nanoflie.messages import Battery as BatteryMsg
 from nanoflie.sim import airframe_kernels as ak
 from nanoflie.sim.airframe_kernels import H_FLAGS
 from nanoflie.sim.fast_kernels import (
     K_ATTITUDE,
+    K_BARO,
     K_IMU,
     Q_CAP,
     S_DFLAGS,
@@ -68,7 +68,7 @@ from nanoflie.sim.fast_kernels import (
     TEL_CAP,
     W_LAST_FREE,
     W_NCON,
-    W_NFREE,
+    W_NFREE_ALL,
     W_Q,
     W_SIZE,
     W_TIME,
@@ -160,52 +160,62 @@ class FastStepper:
         self._dist_rows: dict[int, np.ndarray] = {}  # by the interval's number of 100 Hz ticks
         self.w = np.zeros(W_SIZE)
         self.tbuf = np.zeros((TEL_CAP, 9))
-        self.steps_free = 0  # physics steps taken by the free-flight step (the rest: mj_step)
-        # MuJoCo's derived data not yet recomputed after a free step: that waits for the first
-        # read (``SimCrazyflie.data``, ``World.sync``); the stepping itself needs none of it
-        self.resync_due = False
+        # MuJoCo's derived data is not recomputed after a free step (resync_due): that waits for
+        # the first read (``SimCrazyflie.data``, ``World.sync``); the stepping needs none of it.
         world.resync_hook = self.resync
         self._fixed: tuple | None = None  # free_run's arguments that never change
+        self._head: tuple = ()
         self._static_ok: bool | None = None
+        # The objects each interval reads or writes, bound once (none of them is ever replaced)
+        fw, radio = veh.firmware, veh.radio
+        self._fw, self._calibrator, self._imu = fw, fw.calibrator, fw.imu
+        self._state, self._h, self._bat = af.state, af.h, af.battery.s
+        self._aero_div, self._dist = af.aero_div, af.disturbance
+        self._d, self._mopt = d, veh.model.opt
+        self._upq, self._downlink, self._sched = radio.uplink._q, radio.downlink, radio.schedule
 
     def usable(self) -> bool:
         """Whether this interval can take the compiled path."""
         veh = self.veh
         if self._static_ok is None:
-            fw = veh.firmware
-            sources = veh.radio._sources
-            self._static_ok = (
-                self.gate is not None
-                and self.gate.enabled
-                and type(fw) is OnboardFirmware
-                and fw.compiled
-                and veh.mocap_bridge is None
-                and sources.get("attitude") == fw.attitude_message
-                and sources.get("imu") == fw.imu_message
-                and sources.get("battery") == veh.airframe.battery_message
-            )
+            self._static_ok = self._static_checks()
         return (
             self._static_ok
-            and veh.firmware.calibrator.bias is not None
-            and not (veh.baro_source is not None and veh.radio.due("baro"))
-            and len(veh.radio.uplink._q) <= Q_CAP
+            and self._calibrator.bias is not None
+            and not (veh.baro_source is not None and self._sched[K_BARO, 2])
+            and len(self._upq) <= Q_CAP
+        )
+
+    def _static_checks(self) -> bool:
+        """What holds for the vehicle's whole life: firmware, gate, no extpos, the sources."""
+        veh = self.veh
+        fw = veh.firmware
+        sources = veh.radio._sources
+        return bool(
+            self.gate is not None
+            and self.gate.enabled
+            and type(fw) is OnboardFirmware
+            and fw.compiled
+            and veh.mocap_bridge is None
+            and sources.get("attitude") == fw.attitude_message
+            and sources.get("imu") == fw.imu_message
+            and sources.get("battery") == veh.airframe.battery_message
         )
 
     def advance(self, n: int) -> None:
         """``n`` physics steps from the vehicle's current step."""
-        veh = self.veh
         fixed = self._fixed or self._prepare()
+        veh = self.veh
         k0 = veh._step
         k_end = k0 + n
-        self._pack(k0, k_end)
-        m, d, fw, ist, w = veh.model, veh._data, veh.firmware, self.ist, self.w
-        head = (ist, w, fw.commander.s, veh.battery.s, veh.airframe.h, veh.airframe.rt)
-        sched, tbuf, dist = veh.radio.schedule, self.tbuf, self.dist
-        while True:
-            status = free_run(*head, dist, sched, tbuf, k_end, fw.imu.buf, *fixed)
-            if status == ST_DONE:
-                break
+        qn = self._pack(k0, k_end)
+        imu, ist, w = self._imu, self.ist, self.w
+        status = free_run(
+            *self._head, k0, k_end, qn, self._mopt.disableflags, self.dist, imu.buf, imu.i, *fixed
+        )  # fmt: skip
+        while status != ST_DONE:
             if status == ST_MUJOCO:
+                m, d = veh.model, veh._data
                 m.opt.disableflags = int(ist[S_DFLAGS])
                 d.time = float(w[W_TIME])
                 mujoco.mj_step(m, d)
@@ -215,54 +225,77 @@ class FastStepper:
             elif status == ST_TEL:
                 self._send_telemetry()
             else:  # ST_IMU: the IMU draws its next block, as ImuNoise.next_row does
-                imu = fw.imu
                 imu.next_row()
                 imu.i -= 1
                 ist[S_IMU] = imu.i
+            status = free_run(*self._head, -1, k_end, 0, 0, self.dist, imu.buf, 0, *fixed)
         self._unpack()
 
     def _prepare(self) -> tuple:
+        """The arguments and objects every interval uses, bound once."""
         veh = self.veh
-        world, fw = veh.world, veh.firmware
+        world, fw, af = veh.world, veh.firmware, veh.airframe
         ffp = freeflight_params(veh.model, world.vehicle_body, list(world.thrust_actuators))
         ctl = fw.controller
+        self._head = (
+            self.ist, self.w, fw.commander.s, veh.battery.s, af.h, af.rt, veh.radio.schedule,
+            self.tbuf,
+        )  # fmt: skip
         self._fixed = (
-            veh.airframe.state, fw.fusion.s, ctl.pid, ctl.gains, ctl.out, fw.imu.p, self.q,
-            self.v, self.act, self.ctrl, self.xf, self.sens, self.xm, self.opt, self.iopt, ffp,
+            af.state, fw.fusion.s, ctl.pid, ctl.gains, ctl.out, fw.imu.p, self.q, self.v,
+            self.act, self.ctrl, self.xf, self.sens, self.xm, self.opt, self.iopt, ffp,
             self.tables, self.planes, self.boxes,
         )  # fmt: skip
         return self._fixed
 
-    # -- the Python side in and out ---------------------------------------------------------
-    def _pack(self, k0: int, k_end: int) -> None:
-        veh = self.veh
-        fw, af, w, ist = veh.firmware, veh.airframe, self.w, self.ist
-        bias = fw.calibrator.bias
-        if bias is not fw._bias_seen:  # as OnboardFirmware.tick does
-            af.state[V_BIAS : V_BIAS + 3] = bias
-            fw._bias_seen = bias
-        af.state[V_VBAT] = veh.battery.s[ak.B_VBAT]  # step_until's sync_battery
-        af.h[H_FLAGS] = fw.controller.mode_flags | fw._mode_flags
-        self.iopt[ak.I_MOTORS] = fw.command_mode == "motors"
-        d = veh._data
-        w[W_LAST_FREE] = w[W_NFREE] = 0.0
-        w[W_TIME] = d.time
-        w[W_NCON] = 0 if self.resync_due else d.ncon
-        q = veh.radio.uplink._q
-        for j, (arrival, sp) in enumerate(q):
-            e = W_Q + 5 * j
-            w[e : e + 5] = arrival, sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, int(sp.thrust)
-        ist[:] = k0, 0, 0, len(q), fw.imu.i, 0, veh.model.opt.disableflags, 0
-        self._disturbance(k0, k_end, af)
+    @property
+    def steps_free(self) -> int:
+        """Physics steps the free-flight step took (the rest: ``mj_step``)."""
+        return int(self.w[W_NFREE_ALL])
 
-    def _disturbance(self, k0: int, k_end: int, af) -> None:
+    @property
+    def resync_due(self) -> bool:
+        """Whether MuJoCo's derived data waits for a resync (the last step was a free one)."""
+        return self.w[W_LAST_FREE] != 0.0
+
+    @resync_due.setter
+    def resync_due(self, due: bool) -> None:
+        self.w[W_LAST_FREE] = 1.0 if due else 0.0
+
+    # -- the Python side in and out ---------------------------------------------------------
+    def _pack(self, k0: int, k_end: int) -> int:
+        """The interval's inputs from the Python side; returns the setpoints queued."""
+        fw, state, w = self._fw, self._state, self.w
+        bias = self._calibrator.bias
+        if bias is not fw._bias_seen:  # as OnboardFirmware.tick does
+            state[V_BIAS : V_BIAS + 3] = bias
+            fw._bias_seen = bias
+        state[V_VBAT] = self._bat[ak.B_VBAT]  # step_until's sync_battery
+        self._h[H_FLAGS] = fw.controller.mode_flags | fw._mode_flags
+        self.iopt[ak.I_MOTORS] = fw.command_mode == "motors"
+        d = self._d
+        w[W_TIME] = d.time
+        w[W_NCON] = 0 if w[W_LAST_FREE] else d.ncon
+        q = self._upq
+        e = W_Q
+        for arrival, sp in q:
+            w[e] = arrival
+            w[e + 1] = sp.roll_deg
+            w[e + 2] = sp.pitch_deg
+            w[e + 3] = sp.yawrate_deg_s
+            w[e + 4] = int(sp.thrust)
+            e += 5
+        self._disturbance(k0, k_end)
+        return len(q)
+
+    def _disturbance(self, k0: int, k_end: int) -> None:
         """The disturbance after each 100 Hz tick of the interval, stepped ahead."""
-        div = af.aero_div
+        div = self._aero_div
         n = (k_end - 1) // div - (k0 - 1) // div
         rows = self._dist_rows.get(n)
         if rows is None:
             rows = self._dist_rows[n] = np.zeros((n, 6))
-        af.disturbance.take(rows)
+        self._dist.take(rows)
         self.dist = rows
 
     def _send_telemetry(self) -> None:
@@ -272,34 +305,31 @@ class FastStepper:
         if n == 0:
             return
         ist[S_TN] = 0
-        push = self.veh.radio.downlink.push
-        for row in self.tbuf[:n]:
-            t, kind = float(row[0]), int(row[1])
+        push = self._downlink.push
+        rows = self.tbuf[:n].copy()  # the messages' arrays are views of this copy
+        for row, (t, kind, a, b, c) in zip(rows, rows[:, :5].tolist(), strict=True):
             if kind == K_ATTITUDE:
-                r, p, y = row[2:5].tolist()
-                msg = Attitude(t, row[5:9].copy(), r, p, y)
+                msg = Attitude(t, row[5:9], a, b, c)
             elif kind == K_IMU:
-                msg = ImuSample(t, row[2:5] / DEG_PER_RAD, row[5:8] * GRAVITY_M_S2)
+                msg = ImuSample(t, row[2:5], row[5:8])
             else:
-                vbat, soc, current = row[2:5].tolist()
-                msg = BatteryMsg(t, vbat, soc, current)
+                msg = BatteryMsg(t, a, b, c)
             push(t, msg)
 
     def _unpack(self) -> None:
-        veh = self.veh
-        w, ist = self.w, self.ist
+        ist = self.ist
         if ist[S_TN]:
             self._send_telemetry()
-        veh.model.opt.disableflags = int(ist[S_DFLAGS])
+        flags = int(ist[S_DFLAGS])
+        if flags != self._mopt.disableflags:
+            self._mopt.disableflags = flags
         nq = int(ist[S_QI])
         if nq:
-            q = veh.radio.uplink._q
+            q = self._upq
             for _ in range(nq):
                 q.popleft()
-        veh.firmware.imu.i = int(ist[S_IMU])
-        self.steps_free += int(w[W_NFREE])
-        self.resync_due = bool(w[W_LAST_FREE])  # else the last step was mj_step's
-        veh._data.time = w[W_TIME]
+        self._imu.i = int(ist[S_IMU])
+        self._d.time = self.w[W_TIME]
 
     def resync(self) -> None:
         """MuJoCo's derived data as ``mj_step`` would have left it after the last free step:
