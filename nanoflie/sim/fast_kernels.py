@@ -12,6 +12,7 @@ from __future__ import annotations
 from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.jit import njit
 from nanoflie.sim import airframe_kernels as ak
+from nanoflie.sim.aero import disturbance_ahead
 from nanoflie.sim.airframe_kernels import (
     H_FLAGS,
     H_GATE_OFF,
@@ -30,7 +31,7 @@ from nanoflie.sim.onboard_tick import (
 )
 
 # Why free_run returned.
-ST_DONE, ST_MUJOCO, ST_TEL, ST_IMU = range(4)
+ST_DONE, ST_MUJOCO, ST_TEL, ST_IMU, ST_DIST = range(5)
 # The integer state ``ist``: step, phase within it, uplink entries read and held, IMU row,
 # disturbance row, the model's disable flags, telemetry rows recorded.
 S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_TN, S_SIZE = range(9)
@@ -50,13 +51,16 @@ K_ATTITUDE, K_IMU, K_BARO, K_BATTERY = range(4)  # nanoflie.sim.radio.TELEMETRY_
 
 @njit
 def free_run(
-    ist, w, c, bat, h, rt, sched, tbuf, start, k_end, qn, dflags, dist, imu_buf, imu_i, V, fus,
-    pid, gains, out, imu_p, q, v, act, ctrl, xf, sens, xm, opt, iopt, ffp, tables, planes, boxes,
+    ist, w, c, bat, h, rt, sched, tbuf, ds, dz, du, drow, start, k_end, qn, dflags, imu_buf,
+    imu_i, V, fus, pid, gains, out, imu_p, q, v, act, ctrl, xf, sens, xm, opt, iopt, ffp, tables,
+    planes, boxes,
 ) -> int:  # fmt: skip
     """Steps ``ist[S_K]`` .. ``k_end - 1`` from phase ``ist[S_PHASE]``; returns an ``ST_*``.
 
     ``start`` >= 0 begins an interval at that step: ``qn`` setpoints queued in ``w``, the IMU at
     row ``imu_i``, the model's disable flags ``dflags`` (else the call resumes the interval).
+    ``ds``, ``dz``, ``du``: the disturbance's state, normals and uniforms
+    (:class:`~nanoflie.sim.aero.Disturbance`), stepped at each 100 Hz tick into ``drow``.
 
     Phases of a step: 0 uplink, 1 firmware tick, 2 the 100 Hz tick, 3 telemetry, 4 physics.
     ``c``, ``bat``, ``h``, ``rt``: the commander's, battery's and airframe's state arrays and
@@ -93,14 +97,16 @@ def free_run(
         aero = k % iopt[ak.I_AERO_DIV] == 0
         if phase == 2:
             if aero:
+                if disturbance_ahead(ds, dz, du, drow, 0) == 0:
+                    status = ST_DIST  # a block of draws ran out: Python draws the next one
+                    break
                 src, s0 = (act, a0) if iopt[ak.I_HAS_ACT] != 0 else (ctrl, c0)
                 for j in range(4):
                     rt[j] = src[s0 + j]
                 aero_kernel(
-                    t, V, h, bat, q, v, act, ctrl, xm, xf, int(w[W_NCON]), dist[ist[S_DPOS]],
-                    dfl, opt, iopt, tables, planes, boxes,
+                    t, V, h, bat, q, v, act, ctrl, xm, xf, int(w[W_NCON]), drow[0], dfl, opt,
+                    iopt, tables, planes, boxes,
                 )  # fmt: skip
-                ist[S_DPOS] += 1
             phase = 3
         if phase == 3:
             if aero and not _telemetry(t, sched, tbuf, ist, V, fus, bat):

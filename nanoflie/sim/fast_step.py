@@ -23,10 +23,12 @@ The call returns early to Python when it must:
 - the contact gate has switched contacts on: that step's physics is ``mujoco.mj_step``;
 - the IMU's block of normal draws runs out: :class:`~nanoflie.sim.sensors.imu.ImuNoise` draws
   the next one;
+- the disturbance's block of draws runs out;
 - the telemetry record is full (intervals of more than about 200 ms).
 
-The disturbance is stepped ahead, once per 100 Hz tick of the interval, by its own object (its
-process depends on nothing but its draws).
+The disturbance steps in the call too, at each 100 Hz tick (the compiled step of
+:class:`~nanoflie.sim.aero.Disturbance`, on the object's own arrays); when one of its blocks of
+draws runs out the call returns and the object draws the next.
 
 After a free step MuJoCo's derived data (body poses, contacts, ``qacc``) is stale; the stepping
 itself needs none of it (the free step writes the gyro, accelerometer and body rotation the
@@ -62,6 +64,7 @@ from nanoflie.sim.fast_kernels import (
     S_QI,
     S_SIZE,
     S_TN,
+    ST_DIST,
     ST_DONE,
     ST_MUJOCO,
     ST_TEL,
@@ -156,8 +159,6 @@ class FastStepper:
         self.xf, self.xm = d.xfrc_applied[world.vehicle_force_body], d.xmat[world.vehicle_body]
         self.act, self.ctrl, self.sens = d.act, d.ctrl, d.sensordata  # MjData's own buffers
         self.ist = np.zeros(S_SIZE, dtype=np.int64)
-        self.dist = np.zeros((4, 6))
-        self._dist_rows: dict[int, np.ndarray] = {}  # by the interval's number of 100 Hz ticks
         self.w = np.zeros(W_SIZE)
         self.tbuf = np.zeros((TEL_CAP, 9))
         # MuJoCo's derived data is not recomputed after a free step (resync_due): that waits for
@@ -170,7 +171,7 @@ class FastStepper:
         fw, radio = veh.firmware, veh.radio
         self._fw, self._calibrator, self._imu = fw, fw.calibrator, fw.imu
         self._state, self._h, self._bat = af.state, af.h, af.battery.s
-        self._aero_div, self._dist = af.aero_div, af.disturbance
+        self._dist = af.disturbance
         self._d, self._mopt = d, veh.model.opt
         self._upq, self._downlink, self._sched = radio.uplink._q, radio.downlink, radio.schedule
 
@@ -208,10 +209,10 @@ class FastStepper:
         veh = self.veh
         k0 = veh._step
         k_end = k0 + n
-        qn = self._pack(k0, k_end)
+        qn = self._pack()
         imu, ist, w = self._imu, self.ist, self.w
         status = free_run(
-            *self._head, k0, k_end, qn, self._mopt.disableflags, self.dist, imu.buf, imu.i, *fixed
+            *self._head, k0, k_end, qn, self._mopt.disableflags, imu.buf, imu.i, *fixed
         )  # fmt: skip
         while status != ST_DONE:
             if status == ST_MUJOCO:
@@ -224,11 +225,13 @@ class FastStepper:
                 ist[S_PHASE] = 0
             elif status == ST_TEL:
                 self._send_telemetry()
+            elif status == ST_DIST:
+                self._dist._refill()
             else:  # ST_IMU: the IMU draws its next block, as ImuNoise.next_row does
                 imu.next_row()
                 imu.i -= 1
                 ist[S_IMU] = imu.i
-            status = free_run(*self._head, -1, k_end, 0, 0, self.dist, imu.buf, 0, *fixed)
+            status = free_run(*self._head, -1, k_end, 0, 0, imu.buf, 0, *fixed)
         self._unpack()
 
     def _prepare(self) -> tuple:
@@ -237,9 +240,10 @@ class FastStepper:
         world, fw, af = veh.world, veh.firmware, veh.airframe
         ffp = freeflight_params(veh.model, world.vehicle_body, list(world.thrust_actuators))
         ctl = fw.controller
+        dist = af.disturbance
         self._head = (
             self.ist, self.w, fw.commander.s, veh.battery.s, af.h, af.rt, veh.radio.schedule,
-            self.tbuf,
+            self.tbuf, dist._s, dist._z, dist._u, np.zeros((1, 6)),
         )  # fmt: skip
         self._fixed = (
             af.state, fw.fusion.s, ctl.pid, ctl.gains, ctl.out, fw.imu.p, self.q, self.v,
@@ -263,7 +267,7 @@ class FastStepper:
         self.w[W_LAST_FREE] = 1.0 if due else 0.0
 
     # -- the Python side in and out ---------------------------------------------------------
-    def _pack(self, k0: int, k_end: int) -> int:
+    def _pack(self) -> int:
         """The interval's inputs from the Python side; returns the setpoints queued."""
         fw, state, w = self._fw, self._state, self.w
         bias = self._calibrator.bias
@@ -285,18 +289,7 @@ class FastStepper:
             w[e + 3] = sp.yawrate_deg_s
             w[e + 4] = int(sp.thrust)
             e += 5
-        self._disturbance(k0, k_end)
         return len(q)
-
-    def _disturbance(self, k0: int, k_end: int) -> None:
-        """The disturbance after each 100 Hz tick of the interval, stepped ahead."""
-        div = self._aero_div
-        n = (k_end - 1) // div - (k0 - 1) // div
-        rows = self._dist_rows.get(n)
-        if rows is None:
-            rows = self._dist_rows[n] = np.zeros((n, 6))
-        self._dist.take(rows)
-        self.dist = rows
 
     def _send_telemetry(self) -> None:
         """What the call recorded, sent as the radio's sources would have sent it."""
