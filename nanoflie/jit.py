@@ -44,3 +44,18 @@ def array_property(array_attr: str, index: int, doc: str | None = None) -> prope
         getattr(obj, array_attr)[index] = value
 
     return property(get, set, doc=doc)
+
+
+def direct_entry(fn: Callable) -> Callable:
+    """``fn``'s compiled entry point, once it has exactly one compiled signature; else ``fn``.
+
+    Calling the entry point skips numba's dispatch (the type lookup of every argument: about
+    60 ns per array, a third of the call for a kernel of thirty arrays). It converts the
+    arguments as the compiled signature says without checking them, so use it only where every
+    call passes the same kinds of argument (the same dtypes, dimensions and layouts) as the
+    first, dispatched, call did.
+    """
+    sigs = getattr(fn, "signatures", None)
+    if not ENABLED or sigs is None or len(sigs) != 1:
+        return fn
+    return fn.overloads[sigs[0]].entry_point

@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from nanoflie.jit import direct_entry
 from nanoflie.messages import Attitude, ImuSample
 from nanoflie.messages import Battery as BatteryMsg
 from nanoflie.sim import airframe_kernels as ak
@@ -166,6 +167,9 @@ class FastStepper:
         world.resync_hook = self.resync
         self._fixed: tuple | None = None  # free_run's arguments that never change
         self._head: tuple = ()
+        # Every call passes the same kinds of argument (float64 and int64 arrays of fixed shapes,
+        # Python ints): after the first, the compiled function is called directly.
+        self._run = free_run
         self._static_ok: bool | None = None
         # The objects each interval reads or writes, bound once (none of them is ever replaced)
         fw, radio = veh.firmware, veh.radio
@@ -211,9 +215,8 @@ class FastStepper:
         k_end = k0 + n
         qn = self._pack()
         imu, ist, w = self._imu, self.ist, self.w
-        status = free_run(
-            *self._head, k0, k_end, qn, self._mopt.disableflags, imu.buf, imu.i, *fixed
-        )  # fmt: skip
+        run = self._run
+        status = run(*self._head, k0, k_end, qn, self._mopt.disableflags, imu.buf, imu.i, *fixed)
         while status != ST_DONE:
             if status == ST_MUJOCO:
                 m, d = veh.model, veh._data
@@ -231,8 +234,10 @@ class FastStepper:
                 imu.next_row()
                 imu.i -= 1
                 ist[S_IMU] = imu.i
-            status = free_run(*self._head, -1, k_end, 0, 0, imu.buf, 0, *fixed)
+            status = run(*self._head, -1, k_end, 0, 0, imu.buf, 0, *fixed)
         self._unpack()
+        if run is free_run:  # the first interval went through numba's dispatch (and its checks)
+            self._run = direct_entry(free_run)
 
     def _prepare(self) -> tuple:
         """The arguments and objects every interval uses, bound once."""
