@@ -273,10 +273,12 @@ class SimCrazyflie:
         """
         w0 = _perf_counter()
         n = int(round((t_end - self.t) / self.dt))
-        if self.fast is not None and n > 0 and self.fast.usable():
-            self.fast.advance(n)
-            self._step += n
-            self.t = self._step * self.dt
+        fast = self.fast
+        if fast is not None and n > 0 and fast.usable():
+            fast.advance(n)
+            k = self._step + n
+            self._step = k
+            self.t = k * self.dt
             self.step_wall_s += _perf_counter() - w0
             return
         if self.fast is not None:

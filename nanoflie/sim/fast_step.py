@@ -305,11 +305,11 @@ class FastStepper:
         ist[S_TN] = 0
         push = self._downlink.push
         rows = self.tbuf[:n].copy()  # the messages' arrays are views of this copy
-        for row, (t, kind, a, b, c) in zip(rows, rows[:, :5].tolist(), strict=True):
+        for i, (t, kind, a, b, c) in enumerate(rows[:, :5].tolist()):
             if kind == K_ATTITUDE:
-                msg = Attitude(t, row[5:9], a, b, c)
+                msg = Attitude(t, rows[i, 5:9], a, b, c)
             elif kind == K_IMU:
-                msg = ImuSample(t, row[2:5], row[5:8])
+                msg = ImuSample(t, rows[i, 2:5], rows[i, 5:8])
             else:
                 msg = BatteryMsg(t, a, b, c)
             push(t, msg)
