@@ -240,7 +240,9 @@ class VehicleBatch:
         if self.free:
             w = self.world
             acts = list(w.thrust_actuators)
-            self.ffp[i] = freeflight_params(m, w.vehicle_body, acts, check=not self._ff_checked)
+            self.ffp[i] = freeflight_params(
+                m, w.vehicle_body, acts, check=not self._ff_checked, cache=w.cache
+            )
             self._ff_checked = True
 
     def _load_streams(self, i: int, veh) -> None:

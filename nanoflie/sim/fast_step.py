@@ -243,7 +243,9 @@ class FastStepper:
         """The arguments and objects every interval uses, bound once."""
         veh = self.veh
         world, fw, af = veh.world, veh.firmware, veh.airframe
-        ffp = freeflight_params(veh.model, world.vehicle_body, list(world.thrust_actuators))
+        ffp = freeflight_params(
+            veh.model, world.vehicle_body, list(world.thrust_actuators), cache=world.cache
+        )
         ctl = fw.controller
         dist = af.disturbance
         self._head = (

@@ -40,17 +40,29 @@ P_SIZE = 56
 
 
 def freeflight_params(
-    m: mujoco.MjModel, root: int, actuators: list[int], check: bool = True
+    m: mujoco.MjModel,
+    root: int,
+    actuators: list[int],
+    check: bool = True,
+    cache: dict | None = None,
 ) -> np.ndarray:
     """The step's constants for the free body ``root`` of ``m`` driven by ``actuators``.
 
     ``check=False`` skips the test that the model is one this step describes (for a model
-    already checked, whose masses and lags alone have changed since).
+    already checked, whose masses and lags alone have changed since). ``cache``: a dict kept
+    with the model (``World.cache``); the check and the rotor sites' offsets, which masses and
+    lags do not change, are done once per model and kept there.
     """
     bodies = [b for b in range(m.nbody) if b != 0 and int(m.body_rootid[b]) == root]
-    why = _unsupported(m, root, bodies, actuators) if check else ""
+    key = ("freeflight", root, tuple(actuators))
+    sites = cache.get(key) if cache is not None else None
+    why = _unsupported(m, root, bodies, actuators) if check and sites is None else ""
     if why:
         raise ValueError(f"the free-flight step does not describe this model: {why}")
+    if sites is None:
+        sites = [_site_in_root(m, int(m.actuator_trnid[a, 0]), root) for a in actuators]
+        if cache is not None:
+            cache[key] = sites
     mass = float(sum(m.body_mass[b] for b in bodies))
     heavy = [b for b in bodies if m.body_mass[b] > 0.0]
     inertia = np.sum([m.body_inertia[b] for b in heavy], axis=0)
@@ -63,7 +75,7 @@ def freeflight_params(
         p[P_TAU + j] = max(mujoco.mjMINVAL, m.actuator_dynprm[a, 0])
         p[P_CLO + j], p[P_CHI + j] = m.actuator_ctrlrange[a]
         p[P_GEAR + 6 * j : P_GEAR + 6 * j + 6] = m.actuator_gear[a]
-        p[P_SITE + 3 * j : P_SITE + 3 * j + 3] = _site_in_root(m, int(m.actuator_trnid[a, 0]), root)
+        p[P_SITE + 3 * j : P_SITE + 3 * j + 3] = sites[j]
     return p
 
 

@@ -76,6 +76,9 @@ class World:
         # Set by a vehicle on the compiled path (nanoflie.sim.fast_step), which leaves MuJoCo's
         # derived data (body poses, contacts) to be recomputed when someone reads them.
         self.resync_hook: Callable[[], None] | None = None
+        # What depends on the compiled world alone (not on a vehicle's state), computed once by
+        # whoever needs it: the contact gate's geometry, the free-flight step's checks.
+        self.cache: dict = {}
         self._index_vehicle(self.prefix)
         self._measure_rotors()
         self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
@@ -89,6 +92,7 @@ class World:
         """The same compiled world (``model``, ``data``), naming the vehicle ``prefix``."""
         other = copy.copy(self)
         other.prefix = prefix
+        other.cache = {}
         other._index_vehicle(prefix)
         other._measure_rotors()
         return other
@@ -175,35 +179,14 @@ class ContactGate:
         speed_margin_m_s: float = 3.0,
         state: np.ndarray | None = None,
     ):
-        m, d = world.model, world.data
+        m = world.model
         self.model = m
         self.margin_m = margin_m
         self.speed_margin_m_s = speed_margin_m_s
-        collide = (m.geom_contype | m.geom_conaffinity) > 0
-        body = m.geom_bodyid
-        vehicle = np.array([World._in_subtree(m, int(b), world.vehicle_body) for b in body])
-        others = collide & ~vehicle & (body != 0)
-        self.enabled = not bool(others.any())
-        static = np.flatnonzero(collide & (body == 0))
-        planes = static[m.geom_type[static] == mujoco.mjtGeom.mjGEOM_PLANE]
-        boxes = static[m.geom_type[static] != mujoco.mjtGeom.mjGEOM_PLANE]
-        self.plane_n = np.array([d.geom_xmat[g].reshape(3, 3)[:, 2] for g in planes]).reshape(-1, 3)
-        self.plane_p = np.array([d.geom_xpos[g] for g in planes]).reshape(-1, 3)
-        lo, hi = [], []
-        for g in boxes:
-            R = d.geom_xmat[g].reshape(3, 3)
-            c = d.geom_xpos[g] + R @ m.geom_aabb[g, :3]
-            h = np.abs(R) @ m.geom_aabb[g, 3:]
-            lo.append(c - h)
-            hi.append(c + h)
-        self.box_lo = np.array(lo).reshape(-1, 3)
-        self.box_hi = np.array(hi).reshape(-1, 3)
-        # Bounding sphere of the vehicle's collision geoms about its root body's origin.
-        xpos = d.xpos[world.vehicle_body]
-        vg = np.flatnonzero(collide & vehicle)
-        self.radius_m = float(
-            max((np.linalg.norm(d.geom_xpos[g] - xpos) + m.geom_rbound[g] for g in vg), default=0.1)
-        )
+        geometry = world.cache.get("contact_gate")
+        if geometry is None:
+            geometry = world.cache["contact_gate"] = _gate_geometry(world)
+        self.enabled, self.plane_n, self.plane_p, self.box_lo, self.box_hi, self.radius_m = geometry
         # A shared model may still have contacts off from an earlier vehicle's gate (an env's
         # previous episode): start from contacts on, as this gate believes.
         m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -245,3 +228,34 @@ class ContactGate:
                 opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
                 self._off = False
             self._recheck_t = t
+
+
+def _gate_geometry(world: World) -> tuple:
+    """The contact gate's view of ``world`` (its state as ``world.data`` holds it): whether
+    the gate can work (no other collidable bodies), the static planes (normals, points), the
+    static boxes (world-frame AABB corners) and the vehicle's bounding radius about its root."""
+    m, d = world.model, world.data
+    collide = (m.geom_contype | m.geom_conaffinity) > 0
+    body = m.geom_bodyid
+    vehicle = np.array([World._in_subtree(m, int(b), world.vehicle_body) for b in body])
+    others = collide & ~vehicle & (body != 0)
+    static = np.flatnonzero(collide & (body == 0))
+    planes = static[m.geom_type[static] == mujoco.mjtGeom.mjGEOM_PLANE]
+    boxes = static[m.geom_type[static] != mujoco.mjtGeom.mjGEOM_PLANE]
+    plane_n = np.array([d.geom_xmat[g].reshape(3, 3)[:, 2] for g in planes]).reshape(-1, 3)
+    plane_p = np.array([d.geom_xpos[g] for g in planes]).reshape(-1, 3)
+    lo, hi = [], []
+    for g in boxes:
+        R = d.geom_xmat[g].reshape(3, 3)
+        c = d.geom_xpos[g] + R @ m.geom_aabb[g, :3]
+        h = np.abs(R) @ m.geom_aabb[g, 3:]
+        lo.append(c - h)
+        hi.append(c + h)
+    # Bounding sphere of the vehicle's collision geoms about its root body's origin.
+    xpos = d.xpos[world.vehicle_body]
+    vg = np.flatnonzero(collide & vehicle)
+    radius = float(
+        max((np.linalg.norm(d.geom_xpos[g] - xpos) + m.geom_rbound[g] for g in vg), default=0.1)
+    )
+    box_lo, box_hi = np.array(lo).reshape(-1, 3), np.array(hi).reshape(-1, 3)
+    return not bool(others.any()), plane_n, plane_p, box_lo, box_hi, radius
