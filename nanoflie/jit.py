@@ -25,6 +25,10 @@ except ImportError:  # pragma: no cover
     _numba = None
 
 ENABLED = _numba is not None and not _numba.config.DISABLE_JIT
+#: Threads a parallel kernel may use (1 without numba).
+THREADS = int(_numba.config.NUMBA_NUM_THREADS) if ENABLED else 1
+#: ``numba.prange`` (a parallel loop in :func:`njit_parallel` kernels, a plain one elsewhere).
+prange = _numba.prange if _numba is not None else range
 
 
 def njit(fn: F) -> F:
@@ -32,6 +36,14 @@ def njit(fn: F) -> F:
     if _numba is None:
         return fn
     return _numba.njit(cache=True)(fn)
+
+
+def njit_parallel(fn: F) -> F:
+    """:func:`njit` with numba's parallel loops: the ``prange`` loops of ``fn`` run on
+    :data:`THREADS` threads. Only for loops whose iterations share nothing they write."""
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, parallel=True)(fn)
 
 
 def array_property(array_attr: str, index: int, doc: str | None = None) -> property:

@@ -22,6 +22,7 @@ from mujoco import batch as mjbatch
 
 from nanoflie.envs import vector_step as vs
 from nanoflie.envs.vector_streams import DisturbanceWindows, ImuWindows, UplinkDraws
+from nanoflie.jit import THREADS
 from nanoflie.sim import airframe_kernels as vk
 from nanoflie.sim.freeflight import P_SIZE, freeflight_params
 from nanoflie.sim.onboard_tick import TICK_MOTORS, TICK_RATES, V_BIAS, V_SCALE, V_SIZE
@@ -35,6 +36,11 @@ RANDOMISED_FIELDS = ("body_mass", "body_inertia", "body_subtreemass", "actuator_
 def ticks_in(k0: np.ndarray, n: np.ndarray, div: int) -> np.ndarray:
     """How many of the physics steps k0 .. k0 + n - 1 fall on a multiple of ``div``."""
     return np.where(n > 0, (k0 + n - 1) // div - (k0 - 1) // div, 0)
+
+
+#: Batches of at least this many rows step them on several threads (below, a thread launch
+#: costs more than it saves).
+PARALLEL_MIN_ROWS = 32
 
 
 class VehicleBatch:
@@ -305,7 +311,11 @@ class VehicleBatch:
         return np.where(self.fresh, self.ncon_l, self.ncon_b)
 
     def _substeps(self, free: bool) -> None:
-        vs.substeps(
+        # Large batches spread the rows over numba's threads (each row's bits are the same).
+        kernel = (
+            vs.substeps_parallel if self.n >= PARALLEL_MIN_ROWS and THREADS > 1 else vs.substeps
+        )
+        kernel(
             self.s_from, self.s_to, self.stop, free, self.k, self.fresh, self.queue,
             self.q_head, self.q_len, self.cmd, self.V, self.fus, self.pid, self.gains, self.out,
             self.imu_p, self.imu_w.buf, self.imu_w.pos, self.bat, self.h, self.dist_w.buf,

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nanoflie.jit import njit
+from nanoflie.jit import njit, njit_parallel, prange
 from nanoflie.sim.airframe_kernels import (
     H_FLAGS,
     H_GATE_OFF,
@@ -90,8 +90,7 @@ def send_actions(
         q_len[i] += 1
 
 
-@njit
-def substeps(
+def _substeps(
     s_from, s_to, stop, free, k, fresh, queue, q_head, q_len, cmd, V, fus, pid, gains, out,
     imu_p, noise, n_pos, bat, h, dist, d_pos, qpos, qvel, act, ctrl, xfrc, dflags, sens_b,
     xmat_b, ncon_b, sens_l, xmat_l, ncon_l, rec, ffp, opt, iopt, tables, planes, boxes, fb, body,
@@ -102,12 +101,12 @@ def substeps(
     with nothing to run keep theirs).
     """
     dt = opt[OPT_DT]
-    sd = np.empty(sens_l.shape[1])
-    xm = np.empty(9)
     qcap = queue.shape[1]
-    for i in range(k.shape[0]):
+    for i in prange(k.shape[0]):  # rows share nothing they write: any order, any thread
         if s_from[i] >= s_to[i]:
             continue
+        sd = np.empty(sens_l.shape[1])
+        xm = np.empty(9)
         stop[i] = s_to[i]
         for s in range(s_from[i], s_to[i]):
             kk = k[i]
@@ -159,3 +158,8 @@ def substeps(
             )  # fmt: skip
             ncon_l[i] = 0
             fresh[i] = True
+
+
+#: One thread, and the same loop on :data:`~nanoflie.jit.THREADS` threads (for large batches).
+substeps = njit(_substeps)
+substeps_parallel = njit_parallel(_substeps)

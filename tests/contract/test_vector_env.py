@@ -149,3 +149,34 @@ def test_freeflight_follows_mujoco(env_id):
     print(f"{env_id}: largest position difference free flight vs MuJoCo {diff:.3g} m")
     assert np.abs(ref[-1] - ref[0]).max() > 1e-3  # the vehicles did move
     assert diff < 1e-6
+
+
+def _rollout(n: int, steps: int, seed: int) -> list[np.ndarray]:
+    vec = gymnasium.make_vec(
+        "nanoflie/Hover-v0", num_envs=n, vectorization_mode="vector_entry_point",
+        physics="freeflight", config={"episode_s": 1.0},
+    )  # fmt: skip
+    obs, _ = vec.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    out = [obs]
+    for _ in range(steps):
+        a = (vec.unwrapped.hover_action + 0.9 * rng.standard_normal((n, 4))).astype(np.float32)
+        obs, rew, term, trunc, _ = vec.step(a)
+        out += [obs, rew, term, trunc]
+    vec.close()
+    return out
+
+
+def test_rows_on_threads_equal_rows_on_one(monkeypatch):
+    import nanoflie.envs.vector_batch as vb
+    from nanoflie.jit import ENABLED, THREADS
+
+    if not ENABLED or THREADS < 2:
+        pytest.skip("needs numba with at least two threads")
+    n = vb.PARALLEL_MIN_ROWS
+    threads = _rollout(n, 80, 3)
+    monkeypatch.setattr(vb, "PARALLEL_MIN_ROWS", 10**9)
+    one = _rollout(n, 80, 3)
+    assert any(np.any(x) for x in threads[3::4])  # some episodes ended (crashes, time limits)
+    for a, b in zip(threads, one, strict=True):
+        assert np.array_equal(a, b)
