@@ -21,6 +21,7 @@ from nanoflie.sim.airframe_kernels import (
     receive_kernel,
 )
 from nanoflie.sim.freeflight import freeflight_step
+from nanoflie.sim.link import L_EXTRA, L_I, L_LAST, L_LOSS, L_LOST, L_MEAN, L_MIN, L_SENT, L_STD
 from nanoflie.sim.onboard_tick import (
     TICK_ATTITUDE,
     TICK_FUSION,
@@ -31,7 +32,7 @@ from nanoflie.sim.onboard_tick import (
 )
 
 # Why free_run returned.
-ST_DONE, ST_MUJOCO, ST_TEL, ST_IMU, ST_DIST = range(5)
+ST_DONE, ST_MUJOCO, ST_TEL, ST_IMU, ST_DIST, ST_LINK = range(6)
 # The integer state ``ist``: step, phase within it, uplink entries read and held, IMU row,
 # disturbance row, the model's disable flags, telemetry rows recorded.
 S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_TN, S_SIZE = range(9)
@@ -44,14 +45,16 @@ W_PREV, W_LAST_FREE, W_TIME, W_NCON, W_NFREE, W_SAVE, W_POST = 0, 17, 18, 19, 20
 W_NFREE_ALL = 53  # the free steps taken in all intervals
 W_Q, Q_CAP = 64, 16
 W_SIZE = W_Q + 5 * Q_CAP
-# Telemetry recorded in the call (rows: time, kind, values), sent when it returns.
-TEL_CAP = 64
+# Telemetry recorded in the call (rows: time, kind, 7 values, arrival), queued when it returns.
+TEL_CAP, TEL_WIDTH = 64, 10
+TEL_OK, TEL_FULL, TEL_DRAWS = range(3)
 K_ATTITUDE, K_IMU, K_BARO, K_BATTERY = range(4)  # nanoflie.sim.radio.TELEMETRY_KINDS
 
 
 @njit
 def free_run(
-    ist, w, c, bat, h, rt, sched, tbuf, ds, dz, du, drow, start, k_end, qn, dflags, imu_buf,
+    ist, w, c, bat, h, rt, sched, tbuf, ls, lnoise, lu, ds, dz, du, drow, start, k_end, qn,
+    dflags, imu_buf,
     imu_i, V, fus, pid, gains, out, imu_p, q, v, act, ctrl, xf, sens, xm, opt, iopt, ffp, tables,
     planes, boxes,
 ) -> int:  # fmt: skip
@@ -65,8 +68,9 @@ def free_run(
     Phases of a step: 0 uplink, 1 firmware tick, 2 the 100 Hz tick, 3 telemetry, 4 physics.
     ``c``, ``bat``, ``h``, ``rt``: the commander's, battery's and airframe's state arrays and
     the rotor thrusts; ``sched``: the radio's telemetry schedule, ``tbuf`` the telemetry
-    recorded; ``q``, ``v``: the vehicle's qpos (7) and qvel (6); ``xf``, ``xm``: its applied
-    wrench and rotation.
+    recorded; ``ls``, ``lnoise``, ``lu``: the downlink's state and draws
+    (:class:`~nanoflie.sim.link.DelayLine`); ``q``, ``v``: the vehicle's qpos (7) and qvel
+    (6); ``xf``, ``xm``: its applied wrench and rotation.
     """
     if start >= 0:
         ist[S_K], ist[S_PHASE], ist[S_QI], ist[S_QN] = start, 0, 0, qn
@@ -109,9 +113,11 @@ def free_run(
                 )  # fmt: skip
             phase = 3
         if phase == 3:
-            if aero and not _telemetry(t, sched, tbuf, ist, V, fus, bat):
-                status = ST_TEL  # no room: Python sends what is recorded, then this resumes
-                break
+            if aero:
+                tel = _telemetry(t, sched, tbuf, ist, V, fus, bat, ls, lnoise, lu)
+                if tel != TEL_OK:  # no room, or no draws left: Python acts, then this resumes
+                    status = ST_TEL if tel == TEL_FULL else ST_LINK
+                    break
             phase = 4
         if h[H_GATE_OFF] == 0.0:
             status = ST_MUJOCO
@@ -140,38 +146,54 @@ def _tick(k, t, c, h, V, fus, pid, gains, out, noise, imu_p, sens, ctrl, opt, io
 
 
 @njit
-def _telemetry(t, sched, tbuf, ist, V, fus, bat) -> bool:
-    """:meth:`Radio.telemetry_tick <nanoflie.sim.radio.Radio.telemetry_tick>` at ``t``, the
-    messages' values recorded in ``tbuf``; False (nothing done) if they would not fit."""
+def _telemetry(t, sched, tbuf, ist, V, fus, bat, ls, lnoise, lu) -> int:
+    """:meth:`Radio.telemetry_tick <nanoflie.sim.radio.Radio.telemetry_tick>` at ``t``: each
+    due kind's values recorded in ``tbuf`` with the arrival :meth:`DelayLine.push
+    <nanoflie.sim.link.DelayLine.push>` would give it (a lost one is counted, not recorded).
+
+    Returns ``TEL_OK``; ``TEL_FULL`` (nothing done) if the record has no room for the tick, or
+    ``TEL_DRAWS`` when the downlink's draws run out: the kinds done so far are done, and the
+    call resumes with the others once the link has drawn its next block.
+    """
     n = ist[S_TN]
-    need = 0
+    sends = 0
     for i in range(sched.shape[0]):
-        if sched[i, 2] != 0.0 and t >= sched[i, 0]:
-            need += 1
-    if need == 0:
-        return True
-    if n + need > tbuf.shape[0]:
-        return False
+        if sched[i, 2] != 0.0 and t >= sched[i, 0] and i != K_BARO:
+            sends += 1
+    if n + sends > tbuf.shape[0]:
+        return TEL_FULL
     for i in range(sched.shape[0]):
         if sched[i, 2] == 0.0 or t < sched[i, 0]:
             continue
+        if i != K_BARO and ls[L_I] >= lnoise.shape[0]:
+            ist[S_TN] = n
+            return TEL_DRAWS
         sched[i, 0] = sched[i, 0] + sched[i, 1]
         if i == K_BARO:  # no barometer on this path: its source sends nothing
             continue
+        j = int(ls[L_I])
+        ls[L_I] = j + 1
+        ls[L_SENT] += 1.0
+        if lu[j] < ls[L_LOSS]:
+            ls[L_LOST] += 1.0
+            continue
+        delay = max(ls[L_MIN], ls[L_MEAN] + ls[L_STD] * lnoise[j]) + ls[L_EXTRA]
+        arrival = max(t + delay, ls[L_LAST])
+        ls[L_LAST] = arrival
         r = tbuf[n]
-        r[0], r[1] = t, i
+        r[0], r[1], r[9] = t, i, arrival
         if i == K_ATTITUDE:
             r[2:5] = V[V_EULER : V_EULER + 3]
             r[5:9] = fus[0:4]
         elif i == K_IMU:  # as ImuSample carries them: rad/s and m/s^2
-            for j in range(3):
-                r[2 + j] = V[V_GYRO + j] / DEG_PER_RAD
-                r[5 + j] = V[V_ACC + j] * GRAVITY_M_S2
+            for m in range(3):
+                r[2 + m] = V[V_GYRO + m] / DEG_PER_RAD
+                r[5 + m] = V[V_ACC + m] * GRAVITY_M_S2
         else:
             r[2], r[3], r[4] = bat[ak.B_VBAT], bat[ak.B_SOC], bat[ak.B_CUR]
         n += 1
     ist[S_TN] = n
-    return True
+    return TEL_OK
 
 
 @njit

@@ -67,9 +67,11 @@ from nanoflie.sim.fast_kernels import (
     S_TN,
     ST_DIST,
     ST_DONE,
+    ST_LINK,
     ST_MUJOCO,
     ST_TEL,
     TEL_CAP,
+    TEL_WIDTH,
     W_LAST_FREE,
     W_NCON,
     W_NFREE_ALL,
@@ -161,7 +163,7 @@ class FastStepper:
         self.act, self.ctrl, self.sens = d.act, d.ctrl, d.sensordata  # MjData's own buffers
         self.ist = np.zeros(S_SIZE, dtype=np.int64)
         self.w = np.zeros(W_SIZE)
-        self.tbuf = np.zeros((TEL_CAP, 9))
+        self.tbuf = np.zeros((TEL_CAP, TEL_WIDTH))
         # MuJoCo's derived data is not recomputed after a free step (resync_due): that waits for
         # the first read (``SimCrazyflie.data``, ``World.sync``); the stepping needs none of it.
         world.resync_hook = self.resync
@@ -228,6 +230,9 @@ class FastStepper:
                 ist[S_PHASE] = 0
             elif status == ST_TEL:
                 self._send_telemetry()
+            elif status == ST_LINK:  # the downlink's draws ran out (after what is recorded)
+                self._send_telemetry()
+                self._downlink.refill()
             elif status == ST_DIST:
                 self._dist._refill()
             else:  # ST_IMU: the IMU draws its next block, as ImuNoise.next_row does
@@ -250,7 +255,8 @@ class FastStepper:
         dist = af.disturbance
         self._head = (
             self.ist, self.w, fw.commander.s, veh.battery.s, af.h, af.rt, veh.radio.schedule,
-            self.tbuf, dist._s, dist._z, dist._u, np.zeros((1, 6)),
+            self.tbuf, self._downlink.s, self._downlink._noise, self._downlink._u, dist._s,
+            dist._z, dist._u, np.zeros((1, 6)),
         )  # fmt: skip
         self._fixed = (
             af.state, fw.fusion.s, ctl.pid, ctl.gains, ctl.out, fw.imu.p, self.q, self.v,
@@ -299,13 +305,14 @@ class FastStepper:
         return len(q)
 
     def _send_telemetry(self) -> None:
-        """What the call recorded, sent as the radio's sources would have sent it."""
+        """What the call recorded, queued on the downlink as the radio's sources and
+        ``DelayLine.push`` would have queued it (the push's draws were made in the call)."""
         ist = self.ist
         n = int(ist[S_TN])
         if n == 0:
             return
         ist[S_TN] = 0
-        push = self._downlink.push
+        queue = self._downlink._q
         rows = self.tbuf[:n].copy()  # the messages' arrays are views of this copy
         for i, (t, kind, a, b, c) in enumerate(rows[:, :5].tolist()):
             if kind == K_ATTITUDE:
@@ -314,7 +321,7 @@ class FastStepper:
                 msg = ImuSample(t, rows[i, 2:5], rows[i, 5:8])
             else:
                 msg = BatteryMsg(t, a, b, c)
-            push(t, msg)
+            queue.append((float(rows[i, 9]), msg))  # as DelayLine.push appends it
 
     def _unpack(self) -> None:
         ist = self.ist
