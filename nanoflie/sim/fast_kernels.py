@@ -5,6 +5,18 @@ arrived, the firmware tick, the 100 Hz aerodynamics, battery and contact gate, t
 that is due, and the free-flight physics step while the gate has the contacts off. It returns
 early (an ``ST_*`` code) where Python must act. The helpers at the end keep and restore the
 state around the resync of MuJoCo's derived data.
+
+Arguments of :func:`free_run`: ``ist`` and ``w`` the path's own integer and float state
+(``S_*``, ``W_*``); ``c``, ``bat``, ``h``, ``rt`` the commander's, battery's and airframe's
+state arrays and the rotor thrusts; ``sched`` the radio's telemetry schedule and ``tbuf`` the
+telemetry recorded; ``ls``, ``lnoise``, ``lu`` the downlink's state and draws
+(:class:`~nanoflie.sim.link.DelayLine`); ``ds``, ``dz``, ``du`` the disturbance's state,
+normals and uniforms (:class:`~nanoflie.sim.aero.Disturbance`), stepped into ``drow``;
+``start`` >= 0 begins an interval at that step with ``qn`` setpoints queued in ``w``, the IMU
+at row ``imu_i`` of ``imu_buf`` and the model's disable flags ``dflags`` (else the call resumes
+the interval); then the firmware's arrays, the vehicle's qpos (7) and qvel (6), MuJoCo's
+``act``, ``ctrl``, applied wrench ``xf``, ``sensordata`` and body rotation ``xm``, and the
+constants.
 """
 
 from __future__ import annotations
@@ -58,20 +70,9 @@ def free_run(
     imu_i, V, fus, pid, gains, out, imu_p, q, v, act, ctrl, xf, sens, xm, opt, iopt, ffp, tables,
     planes, boxes,
 ) -> int:  # fmt: skip
-    """Steps ``ist[S_K]`` .. ``k_end - 1`` from phase ``ist[S_PHASE]``; returns an ``ST_*``.
-
-    ``start`` >= 0 begins an interval at that step: ``qn`` setpoints queued in ``w``, the IMU at
-    row ``imu_i``, the model's disable flags ``dflags`` (else the call resumes the interval).
-    ``ds``, ``dz``, ``du``: the disturbance's state, normals and uniforms
-    (:class:`~nanoflie.sim.aero.Disturbance`), stepped at each 100 Hz tick into ``drow``.
-
-    Phases of a step: 0 uplink, 1 firmware tick, 2 the 100 Hz tick, 3 telemetry, 4 physics.
-    ``c``, ``bat``, ``h``, ``rt``: the commander's, battery's and airframe's state arrays and
-    the rotor thrusts; ``sched``: the radio's telemetry schedule, ``tbuf`` the telemetry
-    recorded; ``ls``, ``lnoise``, ``lu``: the downlink's state and draws
-    (:class:`~nanoflie.sim.link.DelayLine`); ``q``, ``v``: the vehicle's qpos (7) and qvel
-    (6); ``xf``, ``xm``: its applied wrench and rotation.
-    """
+    """Steps ``ist[S_K]`` .. ``k_end - 1`` from phase ``ist[S_PHASE]``; returns an ``ST_*``
+    (the arguments are in the module docstring). Phases of a step: 0 uplink, 1 firmware tick,
+    2 the 100 Hz tick, 3 telemetry, 4 physics."""
     if start >= 0:
         ist[S_K], ist[S_PHASE], ist[S_QI], ist[S_QN] = start, 0, 0, qn
         ist[S_IMU], ist[S_DPOS], ist[S_DFLAGS], ist[S_TN] = imu_i, 0, dflags, 0
@@ -84,10 +85,7 @@ def free_run(
     while k < k_end:
         t = k * dt
         if phase == 0:
-            while ist[S_QI] < ist[S_QN] and w[W_Q + 5 * ist[S_QI]] <= t:
-                e = W_Q + 5 * ist[S_QI]
-                receive_kernel(c, t, w[e + 1], w[e + 2], w[e + 3], int(w[e + 4]))
-                ist[S_QI] += 1
+            _receive(t, w, c, ist)
             phase = 1
         if phase == 1:
             if k % iopt[ak.I_RATE_DIV] == 0:
@@ -104,9 +102,7 @@ def free_run(
                 if disturbance_ahead(ds, dz, du, drow, 0) == 0:
                     status = ST_DIST  # a block of draws ran out: Python draws the next one
                     break
-                src, s0 = (act, a0) if iopt[ak.I_HAS_ACT] != 0 else (ctrl, c0)
-                for j in range(4):
-                    rt[j] = src[s0 + j]
+                _rotor_thrusts(rt, act, ctrl, iopt)
                 aero_kernel(
                     t, V, h, bat, q, v, act, ctrl, xm, xf, int(w[W_NCON]), drow[0], dfl, opt,
                     iopt, tables, planes, boxes,
@@ -127,6 +123,23 @@ def free_run(
         phase = 0
     ist[S_K], ist[S_PHASE] = k, phase
     return status
+
+
+@njit
+def _receive(t, w, c, ist) -> None:
+    """The queued setpoints that have arrived by ``t``, to the commander."""
+    while ist[S_QI] < ist[S_QN] and w[W_Q + 5 * ist[S_QI]] <= t:
+        e = W_Q + 5 * ist[S_QI]
+        receive_kernel(c, t, w[e + 1], w[e + 2], w[e + 3], int(w[e + 4]))
+        ist[S_QI] += 1
+
+
+@njit
+def _rotor_thrusts(rt, act, ctrl, iopt) -> None:
+    """The rotor thrusts the 100 Hz tick reads: the motor lag's state, else the command."""
+    src, s0 = (act, iopt[ak.I_ACT0]) if iopt[ak.I_HAS_ACT] != 0 else (ctrl, iopt[ak.I_CTRL0])
+    for j in range(4):
+        rt[j] = src[s0 + j]
 
 
 @njit
