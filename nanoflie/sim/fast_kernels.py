@@ -46,8 +46,9 @@ from nanoflie.sim.onboard_tick import (
 # Why free_run returned.
 ST_DONE, ST_MUJOCO, ST_TEL, ST_IMU, ST_DIST, ST_LINK = range(6)
 # The integer state ``ist``: step, phase within it, uplink entries read and held, IMU row,
-# disturbance row, the model's disable flags, telemetry rows recorded.
-S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_TN, S_SIZE = range(9)
+# disturbance row, the model's disable flags, telemetry rows recorded, the telemetry kinds
+# already sent at this tick (bits; a tick the link's draws interrupted resumes after them).
+S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_TN, S_TDONE, S_SIZE = range(10)
 # The float state ``w`` (the commander, battery, airframe and gate state are the objects' own
 # arrays): the state before the last free step (qpos 7, qvel 6, act 4) and whether the last
 # step was free, MuJoCo's time, the contact count, the free steps taken, the gyro,
@@ -75,7 +76,7 @@ def free_run(
     2 the 100 Hz tick, 3 telemetry, 4 physics."""
     if start >= 0:
         ist[S_K], ist[S_PHASE], ist[S_QI], ist[S_QN] = start, 0, 0, qn
-        ist[S_IMU], ist[S_DPOS], ist[S_DFLAGS], ist[S_TN] = imu_i, 0, dflags, 0
+        ist[S_IMU], ist[S_DPOS], ist[S_DFLAGS], ist[S_TN], ist[S_TDONE] = imu_i, 0, dflags, 0, 0
         w[W_NFREE] = 0.0
     dt = opt[ak.OPT_DT]
     dfl = ist[S_DFLAGS : S_DFLAGS + 1]
@@ -168,19 +169,20 @@ def _telemetry(t, sched, tbuf, ist, V, fus, bat, ls, lnoise, lu) -> int:
     ``TEL_DRAWS`` when the downlink's draws run out: the kinds done so far are done, and the
     call resumes with the others once the link has drawn its next block.
     """
-    n = ist[S_TN]
+    n, done = ist[S_TN], ist[S_TDONE]
     sends = 0
     for i in range(sched.shape[0]):
-        if sched[i, 2] != 0.0 and t >= sched[i, 0] and i != K_BARO:
+        if sched[i, 2] != 0.0 and t >= sched[i, 0] and i != K_BARO and not done & (1 << i):
             sends += 1
     if n + sends > tbuf.shape[0]:
         return TEL_FULL
     for i in range(sched.shape[0]):
-        if sched[i, 2] == 0.0 or t < sched[i, 0]:
+        if sched[i, 2] == 0.0 or t < sched[i, 0] or done & (1 << i):
             continue
         if i != K_BARO and ls[L_I] >= lnoise.shape[0]:
-            ist[S_TN] = n
+            ist[S_TN], ist[S_TDONE] = n, done
             return TEL_DRAWS
+        done |= 1 << i
         sched[i, 0] = sched[i, 0] + sched[i, 1]
         if i == K_BARO:  # no barometer on this path: its source sends nothing
             continue
@@ -205,7 +207,7 @@ def _telemetry(t, sched, tbuf, ist, V, fus, bat, ls, lnoise, lu) -> int:
         else:
             r[2], r[3], r[4] = bat[ak.B_VBAT], bat[ak.B_SOC], bat[ak.B_CUR]
         n += 1
-    ist[S_TN] = n
+    ist[S_TN], ist[S_TDONE] = n, 0
     return TEL_OK
 
 

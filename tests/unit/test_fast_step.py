@@ -86,3 +86,67 @@ def test_vector_env_freeflight_rows_equal_the_single_env():
             assert rew[i] == r and term[i] == t and trunc[i] == tr
     assert all(e.vehicle.fast.steps_free > 0 for e in singles)
     vec.close()
+
+
+def _lossy_hover(physics: str, seconds: float):
+    sc = load_scenario("hover_mocap")
+    link = dataclasses.replace(sc.vehicle.link, loss=0.3)
+    telemetry = dataclasses.replace(sc.vehicle.telemetry, battery_hz=100.0)  # 300 a second
+    sc = dataclasses.replace(
+        sc,
+        world=dataclasses.replace(sc.world, physics=physics),
+        vehicle=dataclasses.replace(sc.vehicle, link=link, telemetry=telemetry),
+    )
+    return fly(sc, duration_s=seconds)
+
+
+def test_telemetry_pushed_in_the_call_matches_the_radio():
+    # A lossy, busier downlink: the call's own delay and loss draws, its lost packets and its
+    # block refills (2048 draws) are the delay line's, and the host logs the same telemetry.
+    ref, ff = _lossy_hover("mujoco", 8.0), _lossy_hover("freeflight", 8.0)
+    la, lb = ref.vehicle.radio.downlink, ff.vehicle.radio.downlink
+    assert ff.vehicle.fast.steps_free > 1000
+    assert la.sent > 2048 and la.lost > 0.2 * la.sent  # a block boundary, and losses
+    assert (lb.sent, lb.lost, lb._i) == (la.sent, la.lost, la._i)
+    assert lb._last_arrival == pytest.approx(la._last_arrival, abs=1e-12)
+    assert np.asarray(ff.log.vbat) == pytest.approx(np.asarray(ref.log.vbat), abs=1e-9)
+
+
+def test_renderers_see_mujoco_state_after_world_sync():
+    ref, ff = _hover("mujoco", 1.5), _hover("freeflight", 1.5)
+    veh, world = ff.vehicle, ff.vehicle.world
+    assert veh.fast.resync_due  # the flight ended on a free step: derived data not yet redone
+    body = world.vehicle_body
+    want = ref.vehicle.world.data.xpos[body].copy()
+    assert np.abs(world.data.xpos[body] - want).max() > 1e-4  # stale until someone syncs
+    world.sync()  # what the camera and Kinect renderers call before they render
+    assert not veh.fast.resync_due
+    assert np.abs(world.data.xpos[body] - want).max() < 1e-9
+
+
+def _long_interval_vehicle(physics: str):
+    from nanoflie.envs.airborne import (
+        VehicleFactory, prime_commander, sample_params, sample_start, spawn_streams,
+    )  # fmt: skip
+    from nanoflie.envs.options import RandomizationOptions, StartOptions, load_env_options
+
+    o = load_env_options({"physics": physics})
+    rng = np.random.default_rng(5)
+    start = sample_start(rng, (0.0, 0.0, 1.0), 0.0, StartOptions())
+    params = sample_params(rng, RandomizationOptions(), o)
+    veh, hover_pwm = VehicleFactory(o).reset(start, params, spawn_streams(rng))
+    prime_commander(veh, hover_pwm)
+    return veh
+
+
+def test_one_long_interval_records_telemetry_in_batches():
+    # One 0.6 s interval holds more telemetry than the call records at once: it returns to
+    # queue what it has and resumes; the host sees what the MuJoCo path queues.
+    ref, ff = _long_interval_vehicle("mujoco"), _long_interval_vehicle("freeflight")
+    for veh in (ref, ff):
+        veh.step_until(0.6)
+    assert ff.fast.steps_free > 200
+    qa, qb = list(ref.radio.downlink._q), list(ff.radio.downlink._q)
+    assert len(qa) > 100 and len(qa) == len(qb)
+    for (ta, ma), (tb, mb) in zip(qa, qb, strict=True):
+        assert type(ma) is type(mb) and ta == pytest.approx(tb, abs=1e-12) and ma.t == mb.t
