@@ -182,7 +182,11 @@ def bench_env(
     if physics == "mujoco":
         out["freeflight"] = bench_env(seconds, physics="freeflight")
     if num_envs:
-        out["vector"] = [bench_vector_env(n, min(seconds, 5.0)) for n in num_envs]
+        out["vector"] = [
+            bench_vector_env(n, min(seconds, 5.0), physics=ph)
+            for ph in ("mujoco", "freeflight")
+            for n in num_envs
+        ]
     return out
 
 

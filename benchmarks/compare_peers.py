@@ -2,8 +2,9 @@
 
 Measured in one run on one machine, with the load average beside each figure:
 
-- nanoflie ``Hover-v0``: the single env (50 Hz control, on both physics paths) and the native vector env
-  (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``) at each batch size,
+- nanoflie ``Hover-v0``: the single env (50 Hz control, on both physics paths) and the native
+  vector env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``) at each
+  batch size,
   with MuJoCo stepping every vehicle (``physics="mujoco"``) and with the compiled free-flight
   step while the contact gate has the contacts off (``physics="freeflight"``);
 - crazyflow (PyPI) ``ReachPosEnv``, JAX on the CPU, 500 Hz env steps, at the same batch sizes;

@@ -126,7 +126,11 @@ def test_renderers_see_mujoco_state_after_world_sync():
 
 def _long_interval_vehicle(physics: str):
     from nanoflie.envs.airborne import (
-        VehicleFactory, prime_commander, sample_params, sample_start, spawn_streams,
+        VehicleFactory,
+        prime_commander,
+        sample_params,
+        sample_start,
+        spawn_streams,
     )  # fmt: skip
     from nanoflie.envs.options import RandomizationOptions, StartOptions, load_env_options
 
