@@ -162,7 +162,13 @@ class SimServer:
         self._last_skip_warning = -math.inf
 
     def _unix_of(self, t: float) -> float:
-        return self._unix0 + t - self._sim_offset
+        """Sim time ``t`` on this host's wall clock (``time.time()``): now, less how long ago
+        ``t`` was on the monotonic clock the loop paces by. Read afresh at each call, so a
+        wall-clock adjustment since the start (NTP) does not shift the stamps."""
+        if self._wall0 is None:
+            return self._unix0 + t - self._sim_offset
+        ago = time.monotonic() - self._wall0 + self._sim_offset - t
+        return time.time() - ago
 
     # -- the first vehicle, by the names of a one-vehicle server ------------------------------
     vehicle = property(lambda self: self.vehicles[0])
