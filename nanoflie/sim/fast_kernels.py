@@ -46,15 +46,15 @@ from nanoflie.sim.onboard_tick import (
 # Why free_run returned.
 ST_DONE, ST_MUJOCO, ST_TEL, ST_IMU, ST_DIST, ST_LINK = range(6)
 # The integer state ``ist``: step, phase within it, uplink entries read and held, IMU row,
-# disturbance row, the model's disable flags, telemetry rows recorded, the telemetry kinds
+# the model's disable flags, telemetry rows recorded, the telemetry kinds
 # already sent at this tick (bits; a tick the link's draws interrupted resumes after them).
-S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DPOS, S_DFLAGS, S_TN, S_TDONE, S_SIZE = range(10)
+S_K, S_PHASE, S_QI, S_QN, S_IMU, S_DFLAGS, S_TN, S_TDONE, S_SIZE = range(9)
 # The float state ``w`` (the commander, battery, airframe and gate state are the objects' own
 # arrays): the state before the last free step (qpos 7, qvel 6, act 4) and whether the last
-# step was free, MuJoCo's time, the contact count, the free steps taken, the gyro,
+# step was free, MuJoCo's time, the contact count, (20 unused), the gyro,
 # accelerometer and rotation kept over the resync (15), the state after the last free step
 # (17), the uplink queue (arrival, roll, pitch, yaw rate, thrust).
-W_PREV, W_LAST_FREE, W_TIME, W_NCON, W_NFREE, W_SAVE, W_POST = 0, 17, 18, 19, 20, 21, 36
+W_PREV, W_LAST_FREE, W_TIME, W_NCON, W_SAVE, W_POST = 0, 17, 18, 19, 21, 36
 W_NFREE_ALL = 53  # the free steps taken in all intervals
 W_Q, Q_CAP = 64, 16
 W_SIZE = W_Q + 5 * Q_CAP
@@ -76,8 +76,7 @@ def free_run(
     2 the 100 Hz tick, 3 telemetry, 4 physics."""
     if start >= 0:
         ist[S_K], ist[S_PHASE], ist[S_QI], ist[S_QN] = start, 0, 0, qn
-        ist[S_IMU], ist[S_DPOS], ist[S_DFLAGS], ist[S_TN], ist[S_TDONE] = imu_i, 0, dflags, 0, 0
-        w[W_NFREE] = 0.0
+        ist[S_IMU], ist[S_DFLAGS], ist[S_TN], ist[S_TDONE] = imu_i, dflags, 0, 0
     dt = opt[ak.OPT_DT]
     dfl = ist[S_DFLAGS : S_DFLAGS + 1]
     ga, aa, c0, a0 = iopt[ak.I_GYRO], iopt[ak.I_ACC], iopt[ak.I_CTRL0], iopt[ak.I_ACT0]
@@ -228,7 +227,6 @@ def _free_step(w, q, v, act, a0, ctrl, c0, xf, ffp, sens, ga, aa, xm, dt) -> Non
     w[W_NCON] = 0.0
     w[W_LAST_FREE] = 1.0
     w[W_TIME] += dt
-    w[W_NFREE] += 1.0
     w[W_NFREE_ALL] += 1.0
 
 
