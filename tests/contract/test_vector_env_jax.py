@@ -1,0 +1,88 @@
+"""The vector env's JAX backend (``physics="jax"``) against its numba twin (``"freeflight"``).
+
+The same seeds and actions on both; observations and rewards agree to float tolerance (XLA's
+transcendental functions are not libm's), the episodes end on the same steps. JAX runs on the
+CPU here; with a GPU installed it runs there, and these tests run there unchanged.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+import nanoflie.envs  # noqa: F401  (registers the envs)
+from nanoflie.envs import accel
+
+N = 3
+
+
+def _pair(env_id: str, seed: int, steps: int, noise: float, **kw) -> dict:
+    """Both physics paths on the same actions; the largest differences and the ends seen."""
+    vecs = [
+        gymnasium.make_vec(
+            env_id, num_envs=N, vectorization_mode="vector_entry_point", physics=p, **kw
+        )
+        for p in ("freeflight", "jax")
+    ]
+    obs = [v.reset(seed=seed)[0] for v in vecs]
+    assert np.array_equal(obs[0], obs[1])
+    rng = np.random.default_rng(seed)
+    hover = vecs[0].unwrapped.hover_action
+    worst = {"obs": 0.0, "rew": 0.0, "ends": 0, "near_contact_steps": 0}
+    for k in range(steps):
+        a = (hover + noise * rng.standard_normal((N, 4))).astype(np.float32)
+        r = [v.step(a) for v in vecs]
+        (o0, r0, t0, tr0, _), (o1, r1, t1, tr1, _) = r
+        assert np.array_equal(t0, t1) and np.array_equal(tr0, tr1), (seed, k)
+        worst["obs"] = max(worst["obs"], float(np.abs(o0 - o1).max()))
+        worst["rew"] = max(worst["rew"], float(np.abs(r0 - r1).max()))
+        worst["ends"] += int((t0 | tr0).sum())
+        worst["near_contact_steps"] += int((vecs[1].unwrapped._batch.h[:, 4] == 0).sum())
+    for v in vecs:
+        v.close()
+    return worst
+
+
+needs_jax = pytest.mark.skipif(not accel.available(), reason="JAX is not installed")
+
+
+@needs_jax
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_hover_jax_matches_freeflight(seed):
+    # A noisy policy on 2 s episodes: time limits, crashes, and rows handed to MuJoCo near
+    # the floor, in 500 steps.
+    w = _pair("nanoflie/Hover-v0", seed, 500, 0.9, config={"episode_s": 2.0})
+    print(f"seed {seed}: {w}")
+    assert w["ends"] >= 4
+    assert w["obs"] < 1e-4 and w["rew"] < 1e-9
+
+
+@needs_jax
+def test_waypoints_mocap_rates_and_motors_match():
+    for env_id, kw in (
+        ("nanoflie/Waypoints-v0", {"observation_source": "mocap"}),
+        ("nanoflie/Trajectory-v0", {"action_level": "rates"}),
+        ("nanoflie/Hover-v0", {"action_level": "motors"}),
+    ):
+        noise = 0.05 if kw.get("action_level") == "motors" else 0.2
+        w = _pair(env_id, 4, 100, noise, config={"episode_s": 1.0}, **kw)
+        print(f"{env_id} {kw}: {w}")
+        assert w["obs"] < 1e-4 and w["rew"] < 1e-9, (env_id, w)
+
+
+def test_jax_without_jax_is_a_clear_error(monkeypatch):
+    monkeypatch.setattr(accel, "available", lambda: False)
+    with pytest.raises(ImportError, match=r"nanoflie\[accel\]"):
+        gymnasium.make_vec(
+            "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
+            physics="jax",
+        )  # fmt: skip
+
+
+def test_unknown_physics_is_refused():
+    with pytest.raises(ValueError, match="physics must be"):
+        gymnasium.make_vec(
+            "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
+            physics="warp",
+        )  # fmt: skip
