@@ -17,6 +17,8 @@ gathered from their windows first (a few per row), not the whole windows.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from nanoflie.envs.accel import require_jax, x64
@@ -31,162 +33,109 @@ _ROW_STATE = (
 )  # fmt: skip
 
 
+
+class _Static(NamedTuple):
+    """The batch's integer constants the program is traced with (``iopt``: the ``I_*``)."""
+
+    iopt: tuple[int, ...]
+    qcap: int
+    steps: int
+
+
+class Packing:
+    """Per-row arrays of several shapes and dtypes as the columns of one float64 matrix.
+
+    One matrix crosses between the host and the device each way per call, rather than one
+    transfer per array (on a GPU each transfer costs tens of microseconds). Integers and flags
+    travel as float64, exact below 2**53.
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray]):
+        self.fields = []
+        o = 0
+        for name, a in arrays.items():
+            size = int(np.prod(a.shape[1:], dtype=np.int64))
+            self.fields.append((name, a.shape[1:], a.dtype, o, size))
+            o += size
+        self.width = o
+
+    def pack(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+        n = len(next(iter(arrays.values())))
+        m = np.empty((n, self.width))
+        for name, _, _, o, size in self.fields:
+            m[:, o : o + size] = np.asarray(arrays[name]).reshape(n, size)
+        return m
+
+    def unpack(self, m: np.ndarray) -> dict[str, np.ndarray]:
+        n = m.shape[0]
+        return {
+            name: m[:, o : o + size].reshape((n,) + shape).astype(dtype, copy=False)
+            for name, shape, dtype, o, size in self.fields
+        }
+
+    def traced_unpack(self, jnp, row) -> dict:
+        """One row's arrays from its packed vector (inside the program)."""
+        return {
+            name: row[o : o + size].reshape(shape).astype(jnp.dtype(dtype))
+            for name, shape, dtype, o, size in self.fields
+        }
+
+    def traced_pack(self, jnp, d: dict):
+        """One row's packed vector (inside the program)."""
+        return jnp.concatenate([jnp.ravel(d[name]).astype(jnp.float64) for name, *_ in self.fields])
+
+
 class JaxSubsteps:
     """The JAX twin of the batch's free-flight ``substeps`` call (see the module docstring)."""
 
     def __init__(self, batch):
         self.jax = require_jax()
         self.b = batch
-        self._fn = None
-        self._shape = None
+        self._programs: dict[int, object] = {}
+        self._packs: tuple[Packing, Packing] | None = None
+        self._const = None
 
-    # -- building the program ---------------------------------------------------------------
-    def _compile(self, steps: int, imu_n: int, dist_n: int):
-        jax = self.jax
-        import jax.numpy as jnp
-
-        from nanoflie.envs.accel import airframe as af
-        from nanoflie.envs.accel import firmware as fw
-        from nanoflie.envs.accel import physics as ph
-
-        b = self.b
-        it = tuple(int(x) for x in b.iopt)
-        rate_div, fus_div = it[vk.I_RATE_DIV], it[vk.I_FUS_DIV]
-        att_div, aero_div = it[vk.I_ATT_DIV], it[vk.I_AERO_DIV]
-        motors, record = it[vk.I_MOTORS] != 0, it[vk.I_RECORD] != 0
-        ga, aa, c0, a0 = it[vk.I_GYRO], it[vk.I_ACC], it[vk.I_CTRL0], it[vk.I_ACT0]
-        qcap = b.queue.shape[1]
-
-        def receive(st, t):
-            def arrived(c):
-                s = c[0]
-                e = s["queue"][s["q_head"]]
-                return (s["q_len"] > 0) & (e[0] <= t)
-
-            def take(c):
-                s, e = dict(c[0]), c[0]["queue"][c[0]["q_head"]]
-                s["cmd"] = af.receive_kernel(s["cmd"], t, e[1], e[2], e[3], jnp.trunc(e[4]))
-                s["q_head"] = (s["q_head"] + 1) % qcap
-                s["q_len"] = s["q_len"] - 1
-                return (s,)
-
-            return jax.lax.while_loop(arrived, take, (st,))[0]
-
-        def tick(st, kk, t, const, sd):
-            opt = const["opt"]
-            flags = st["h"][vk.H_FLAGS].astype(jnp.int64)
-            flags = flags | jnp.where(kk % fus_div == 0, TICK_FUSION, 0)
-            att = (kk % att_div == 0) & (not motors)
-            flags = flags | jnp.where(att, TICK_ATTITUDE, 0)
-            cmd, v = jax.lax.cond(
-                att,
-                lambda c, v: af.command_kernel(c, t, v, opt),
-                lambda c, v: (c, v),
-                st["cmd"],
-                st["V"],
-            )
-            noise = st["noise"][st["n_used"]]
-            imu, v, fus, pid, out, ctrl = fw.onboard_tick(
-                sd, ga, aa, noise, st["imu_p"], v, st["fus"], opt[vk.OPT_TWO_KP],
-                opt[vk.OPT_TWO_KI], opt[vk.OPT_FUS_DT], st["pid"], st["gains"], st["out"],
-                opt[vk.OPT_ATT_DT], opt[vk.OPT_RATE_DT], st["ctrl"], c0, flags,
-            )  # fmt: skip
-            return dict(
-                st, cmd=cmd, V=v, imu_p=imu, fus=fus, pid=pid, out=out, ctrl=ctrl,
-                n_used=st["n_used"] + 1,
-            )  # fmt: skip
-
-        def aero(st, t, const, xm, nc):
-            d = st["dist"][st["d_used"]]
-            v, h, bat, xfrc, dflags = af.aero_kernel(
-                t, st["V"], st["h"], st["bat"], st["qpos"], st["qvel"], st["act"], st["ctrl"],
-                xm, st["xfrc"], nc, d, st["dflags"], const["opt"], it, const["tables"],
-                const["planes"], const["boxes"],
-            )  # fmt: skip
-            return dict(st, V=v, h=h, bat=bat, xfrc=xfrc, dflags=dflags, d_used=st["d_used"] + 1)
-
-        def one(st, s, const):
-            kk = st["k"]
-            t = kk * const["opt"][vk.OPT_DT]
-            st = receive(st, t)
-            fresh = st["fresh"]
-            sd = jnp.where(fresh, st["sens_l"], st["sens_b"])
-            xm = jnp.where(fresh, st["xmat_l"], st["xmat_b"])
-            nc = jnp.where(fresh, st["ncon_l"], st["ncon_b"])
-            st = jax.lax.cond(
-                kk % rate_div == 0, lambda q: tick(q, kk, t, const, sd), lambda q: q, st
-            )
-            st = jax.lax.cond(
-                kk % aero_div == 0, lambda q: aero(q, t, const, xm, nc), lambda q: q, st
-            )
-            if record:
-                st = dict(st, rec=st["rec"].at[s].set(st["qpos"][:7]))
-            st = dict(st, k=kk + 1)
-            return jax.lax.cond(
-                st["h"][vk.H_GATE_OFF] != 0.0,
-                lambda q: _fly(q, const),
-                lambda q: dict(q, fresh=False, stop=s, running=False),
-                st,
-            )
-
-        def _fly(st, const):
-            qpos, qvel, act, sens, xmat = ph.freeflight_step(
-                st["qpos"], st["qvel"], st["act"], a0, st["ctrl"], c0, st["xfrc"], st["ffp"],
-                st["sens_l"], ga, aa, st["xmat_l"],
-            )  # fmt: skip
-            return dict(
-                st, qpos=qpos, qvel=qvel, act=act, sens_l=sens, xmat_l=xmat,
-                ncon_l=jnp.zeros_like(st["ncon_l"]), fresh=True,
-            )  # fmt: skip
-
-        def row(st, const):
-            s0, s1 = st["s_from"], st["s_to"]
-            st = dict(st, stop=jnp.where(s0 < s1, s1, st["stop"]), running=s0 < s1)
-
-            def body(q, j):
-                s = s0 + j
-                live = q["running"] & (s < s1)
-                nxt = one(q, s, const)
-                return jax.tree_util.tree_map(lambda a, b_: jnp.where(live, a, b_), nxt, q), None
-
-            return jax.lax.scan(body, st, jnp.arange(steps))[0]
-
-        del imu_n, dist_n  # the shapes come with the arrays; they key the cache
-        return jax.jit(jax.vmap(row, in_axes=(0, None)))
-
-    # -- one call ---------------------------------------------------------------------------
     def __call__(self) -> None:
         """The batch's ``substeps`` call with ``free`` set, on JAX; results in the batch."""
         b = self.b
-        steps = int(b.max_steps)
-        aero_div = int(b.iopt[vk.I_AERO_DIV])
-        imu_n = steps // int(b.iopt[vk.I_RATE_DIV]) + 1
-        dist_n = steps // aero_div + 1
-        shape = (steps, imu_n, dist_n)
+        steps = int(np.max(b.s_to - b.s_from, initial=0))
+        if steps <= 0:
+            return
+        st, ro = self._state(), self._inputs(steps)
+        if self._packs is None:
+            self._packs = Packing(st), Packing(ro)
+        pst, pro = self._packs
         with x64():
-            if self._fn is None or self._shape != shape:
-                self._fn, self._shape = self._compile(*shape), shape
-            st = self._rows(imu_n, dist_n)
-            const = self._const()
-            res = self._fn(st, const)
-            self._write(res)
+            if self._const is None:
+                self._const = self._constants()
+            fn = self._programs.get(steps)
+            if fn is None:
+                cfg = _Static(tuple(int(x) for x in b.iopt), int(b.queue.shape[1]), steps)
+                fn = self._programs[steps] = _program(self.jax, cfg, pst, pro)
+            out = fn(pst.pack(st), pro.pack(ro), self._const)
+            self._write(pst.unpack(np.asarray(out)))
 
-    def _rows(self, imu_n: int, dist_n: int) -> dict:
+    def _state(self) -> dict[str, np.ndarray]:
         b = self.b
-        jnp = self.jax.numpy
         st = {name: getattr(b, name) for name in _ROW_STATE}
-        body, fb = int(b.iopt[vk.I_BODY]), int(b.iopt[vk.I_FORCE_BODY])
-        st.update(
-            s_from=b.s_from, s_to=b.s_to, stop=b.stop, gains=b.gains, ffp=b.ffp,
-            xfrc=b.xfrc[:, fb], sens_b=b.sens_b, xmat_b=b.xmat_b[:, body], ncon_b=b.ncon_b,
-            noise=_window(b.imu_w.buf, b.imu_w.pos, imu_n),
-            dist=_window(b.dist_w.buf, b.dist_w.pos, dist_n),
-            n_used=np.zeros(b.n, dtype=np.int64), d_used=np.zeros(b.n, dtype=np.int64),
-            rec=b.rec if int(b.iopt[vk.I_RECORD]) else np.zeros((b.n, 1, 7)),
-        )  # fmt: skip
-        return {k: jnp.asarray(v) for k, v in st.items()}
+        zero = np.zeros(b.n, dtype=np.int64)
+        st.update(stop=b.stop, xfrc=b.xfrc[:, int(b.iopt[vk.I_FORCE_BODY])], n_used=zero)
+        st.update(d_used=zero, running=np.zeros(b.n, dtype=bool))
+        if int(b.iopt[vk.I_RECORD]):
+            st["rec"] = b.rec
+        return st
 
-    def _const(self) -> dict:
+    def _inputs(self, steps: int) -> dict[str, np.ndarray]:
+        b = self.b
+        it = b.iopt
+        return dict(
+            s_from=b.s_from, s_to=b.s_to, gains=b.gains, ffp=b.ffp, sens_b=b.sens_b,
+            xmat_b=b.xmat_b[:, int(it[vk.I_BODY])], ncon_b=b.ncon_b,
+            noise=_window(b.imu_w.buf, b.imu_w.pos, steps // int(it[vk.I_RATE_DIV]) + 1),
+            dist=_window(b.dist_w.buf, b.dist_w.pos, steps // int(it[vk.I_AERO_DIV]) + 1),
+        )  # fmt: skip
+
+    def _constants(self) -> dict:
         jnp = self.jax.numpy
         b = self.b
         return {
@@ -196,16 +145,133 @@ class JaxSubsteps:
             "boxes": tuple(jnp.asarray(a) for a in b.boxes),
         }
 
-    def _write(self, res: dict) -> None:
+    def _write(self, res: dict[str, np.ndarray]) -> None:
         b = self.b
         for name in _ROW_STATE:
-            getattr(b, name)[...] = np.asarray(res[name])
-        b.stop[:] = np.asarray(res["stop"])
-        b.xfrc[:, int(b.iopt[vk.I_FORCE_BODY])] = np.asarray(res["xfrc"])
-        b.imu_w.pos += np.asarray(res["n_used"])
-        b.dist_w.pos += np.asarray(res["d_used"])
-        if int(b.iopt[vk.I_RECORD]) != 0:
-            b.rec[...] = np.asarray(res["rec"])
+            getattr(b, name)[...] = res[name]
+        b.stop[:] = res["stop"]
+        b.xfrc[:, int(b.iopt[vk.I_FORCE_BODY])] = res["xfrc"]
+        b.imu_w.pos += res["n_used"]
+        b.dist_w.pos += res["d_used"]
+        if "rec" in res:
+            b.rec[...] = res["rec"]
+
+
+# -- the traced program ---------------------------------------------------------------------
+def _program(jax, cfg: _Static, pst: Packing, pro: Packing):
+    """``f(state, inputs, constants) -> state``, packed: every row's substeps, compiled."""
+    jnp = jax.numpy
+    record = "rec" in [f[0] for f in pst.fields]
+
+    def row(x, y, const):
+        st, ro = pst.traced_unpack(jnp, x), pro.traced_unpack(jnp, y)
+        s0, s1 = ro["s_from"], ro["s_to"]
+        st = dict(st, stop=jnp.where(s0 < s1, s1, st["stop"]), running=s0 < s1)
+
+        def body(q, j):
+            s = s0 + j
+            live = q["running"] & (s < s1)
+            nxt = _substep(jax, cfg, q, ro, s, const)
+            if record:  # one row of the record, not the whole record, selected
+                rec = q["rec"].at[s].set(jnp.where(live, q["qpos"][:7], q["rec"][s]))
+                nxt, q = dict(nxt, rec=rec), dict(q, rec=rec)
+            return jax.tree_util.tree_map(lambda a, b_: jnp.where(live, a, b_), nxt, q), None
+
+        return pst.traced_pack(jnp, jax.lax.scan(body, st, jnp.arange(cfg.steps))[0])
+
+    return jax.jit(jax.vmap(row, in_axes=(0, 0, None)))
+
+
+def _substep(jax, cfg: _Static, st: dict, ro: dict, s, const: dict) -> dict:
+    """One substep of one row: :func:`~nanoflie.envs.vector_step.substeps`'s loop body."""
+    jnp = jax.numpy
+    kk = st["k"]
+    t = kk * const["opt"][vk.OPT_DT]
+    st = _receive(jax, cfg, st, t)
+    fresh = st["fresh"]
+    sd = jnp.where(fresh, st["sens_l"], ro["sens_b"])
+    xm = jnp.where(fresh, st["xmat_l"], ro["xmat_b"])
+    nc = jnp.where(fresh, st["ncon_l"], ro["ncon_b"])
+    # Under vmap a branch on a per-row value computes both sides; each side here returns only
+    # what it writes, and only that is selected.
+    st = _pick(
+        jnp, kk % cfg.iopt[vk.I_RATE_DIV] == 0, _tick(jax, cfg, st, ro, kk, t, const, sd), st
+    )
+    st = _pick(jnp, kk % cfg.iopt[vk.I_AERO_DIV] == 0, _aero(cfg, st, ro, t, const, xm, nc), st)
+    st = dict(st, k=kk + 1)
+    free = st["h"][vk.H_GATE_OFF] != 0.0
+    st = _pick(jnp, free, _fly(jnp, cfg, st, ro), st)
+    return _pick(jnp, ~free, {"fresh": False, "stop": s, "running": False}, st)
+
+
+def _pick(jnp, pred, new: dict, st: dict) -> dict:
+    """``st`` with the entries of ``new`` where ``pred`` holds."""
+    return dict(st, **{k: jnp.where(pred, v, st[k]) for k, v in new.items()})
+
+
+def _receive(jax, cfg: _Static, st: dict, t) -> dict:
+    """The uplink packets that have arrived by ``t``, to the commander in order."""
+    from nanoflie.envs.accel import airframe as af
+
+    def arrived(q):
+        return (q["q_len"] > 0) & (q["queue"][q["q_head"]][0] <= t)
+
+    def take(q):
+        e = q["queue"][q["q_head"]]
+        cmd = af.receive_kernel(q["cmd"], t, e[1], e[2], e[3], jax.numpy.trunc(e[4]))
+        return dict(q, cmd=cmd, q_head=(q["q_head"] + 1) % cfg.qcap, q_len=q["q_len"] - 1)
+
+    return jax.lax.while_loop(arrived, take, st)
+
+
+def _tick(jax, cfg: _Static, st: dict, ro: dict, kk, t, const: dict, sd) -> dict:
+    """The 500 Hz firmware tick (and the commander on attitude ticks)."""
+    from nanoflie.envs.accel import airframe as af
+    from nanoflie.envs.accel import firmware as fw
+
+    jnp = jax.numpy
+    opt = const["opt"]
+    flags = st["h"][vk.H_FLAGS].astype(jnp.int64)
+    flags = flags | jnp.where(kk % cfg.iopt[vk.I_FUS_DIV] == 0, TICK_FUSION, 0)
+    att = (kk % cfg.iopt[vk.I_ATT_DIV] == 0) & (cfg.iopt[vk.I_MOTORS] == 0)
+    flags = flags | jnp.where(att, TICK_ATTITUDE, 0)
+    cmd, v = af.command_kernel(st["cmd"], t, st["V"], opt)
+    cmd, v = jnp.where(att, cmd, st["cmd"]), jnp.where(att, v, st["V"])
+    i = cfg.iopt
+    imu, v, fus, pid, out, ctrl = fw.onboard_tick(
+        sd, i[vk.I_GYRO], i[vk.I_ACC], ro["noise"][st["n_used"]], st["imu_p"], v, st["fus"],
+        opt[vk.OPT_TWO_KP], opt[vk.OPT_TWO_KI], opt[vk.OPT_FUS_DT], st["pid"], ro["gains"],
+        st["out"], opt[vk.OPT_ATT_DT], opt[vk.OPT_RATE_DT], st["ctrl"], i[vk.I_CTRL0], flags,
+    )  # fmt: skip
+    return dict(
+        cmd=cmd, V=v, imu_p=imu, fus=fus, pid=pid, out=out, ctrl=ctrl, n_used=st["n_used"] + 1
+    )  # fmt: skip
+
+
+def _aero(cfg: _Static, st: dict, ro: dict, t, const: dict, xm, nc) -> dict:
+    """The 100 Hz airframe tick: drag, ground effect, battery, contact gate."""
+    from nanoflie.envs.accel import airframe as af
+
+    v, h, bat, xfrc, dflags = af.aero_kernel(
+        t, st["V"], st["h"], st["bat"], st["qpos"], st["qvel"], st["act"], st["ctrl"], xm,
+        st["xfrc"], nc, ro["dist"][st["d_used"]], st["dflags"], const["opt"], cfg.iopt,
+        const["tables"], const["planes"], const["boxes"],
+    )  # fmt: skip
+    return dict(V=v, h=h, bat=bat, xfrc=xfrc, dflags=dflags, d_used=st["d_used"] + 1)
+
+
+def _fly(jnp, cfg: _Static, st: dict, ro: dict) -> dict:
+    """The free-flight physics step (the contact gate has the contacts off)."""
+    from nanoflie.envs.accel import physics as ph
+
+    qpos, qvel, act, sens, xmat = ph.freeflight_step(
+        st["qpos"], st["qvel"], st["act"], cfg.iopt[vk.I_ACT0], st["ctrl"], cfg.iopt[vk.I_CTRL0],
+        st["xfrc"], ro["ffp"], st["sens_l"], cfg.iopt[vk.I_GYRO], cfg.iopt[vk.I_ACC], st["xmat_l"],
+    )  # fmt: skip
+    return dict(
+        qpos=qpos, qvel=qvel, act=act, sens_l=sens, xmat_l=xmat,
+        ncon_l=jnp.zeros_like(st["ncon_l"]), fresh=True,
+    )  # fmt: skip
 
 
 def _window(buf: np.ndarray, pos: np.ndarray, n: int) -> np.ndarray:
