@@ -189,9 +189,9 @@ def _parse(argv: list[str] | None):
     )
     ap.add_argument(
         "--physics",
-        choices=("mujoco", "freeflight"),
+        choices=("mujoco", "freeflight", "jax"),
         default="mujoco",
-        help="the vector env's physics (with --vector)",
+        help="the vector env's physics (with --vector; jax needs nanoflie[accel])",
     )
     ap.add_argument(
         "--n-steps",

@@ -71,6 +71,22 @@ def test_waypoints_mocap_rates_and_motors_match():
         assert w["obs"] < 1e-4 and w["rew"] < 1e-9, (env_id, w)
 
 
+@needs_jax
+def test_the_per_row_program_matches_too(monkeypatch):
+    # Calls whose rows share the step count modulo the tick dividers (always so at 50 Hz
+    # control) branch once per substep for the batch; other calls select every tick per row.
+    # Forced onto the per-row program, at 50 Hz and at 100 Hz (5 physics steps a period),
+    # the results must not change.
+    from nanoflie.envs.accel.substeps import JaxSubsteps
+
+    monkeypatch.setattr(JaxSubsteps, "_phase", lambda self: None)
+    for seed, hz in ((6, 50.0), (7, 100.0)):
+        w = _pair("nanoflie/Hover-v0", seed, 150, 0.9, config={"episode_s": 1.0, "control_hz": hz})
+        print(f"per-row program, {hz} Hz: {w}")
+        assert w["ends"] >= 3
+        assert w["obs"] < 1e-4 and w["rew"] < 1e-9
+
+
 def test_jax_without_jax_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(accel, "available", lambda: False)
     with pytest.raises(ImportError, match=r"nanoflie\[accel\]"):
@@ -86,3 +102,23 @@ def test_unknown_physics_is_refused():
             "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
             physics="warp",
         )  # fmt: skip
+
+
+@needs_jax
+def test_phase_is_shared_only_when_every_running_row_agrees():
+    from types import SimpleNamespace
+
+    from nanoflie.envs.accel.substeps import JaxSubsteps
+    from nanoflie.sim import airframe_kernels as vk
+
+    iopt = np.zeros(vk.I_SIZE, dtype=np.int64)
+    iopt[[vk.I_RATE_DIV, vk.I_FUS_DIV, vk.I_ATT_DIV, vk.I_AERO_DIV]] = 1, 2, 2, 5
+    b = SimpleNamespace(iopt=iopt, k=np.array([20, 40, 5]), s_from=np.zeros(3, dtype=int))
+    js = JaxSubsteps.__new__(JaxSubsteps)
+    js.b = b
+    b.s_to = np.array([5, 5, 5])
+    assert js._phase() is None  # row 2 is 5 steps out of phase
+    b.s_to = np.array([5, 5, 0])  # ... but has nothing to run
+    assert js._phase() == 0
+    b.k = np.array([23, 13, 0])
+    assert js._phase() == 3

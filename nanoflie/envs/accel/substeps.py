@@ -17,6 +17,7 @@ gathered from their windows first (a few per row), not the whole windows.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -31,7 +32,6 @@ _ROW_STATE = (
     "k", "fresh", "queue", "q_head", "q_len", "cmd", "V", "fus", "pid", "out", "imu_p",
     "bat", "h", "qpos", "qvel", "act", "ctrl", "dflags", "sens_l", "xmat_l", "ncon_l",
 )  # fmt: skip
-
 
 
 class _Static(NamedTuple):
@@ -108,12 +108,22 @@ class JaxSubsteps:
         with x64():
             if self._const is None:
                 self._const = self._constants()
-            fn = self._programs.get(steps)
+            phase = self._phase()
+            key = (steps, phase is not None)
+            fn = self._programs.get(key)
             if fn is None:
                 cfg = _Static(tuple(int(x) for x in b.iopt), int(b.queue.shape[1]), steps)
-                fn = self._programs[steps] = _program(self.jax, cfg, pst, pro)
-            out = fn(pst.pack(st), pro.pack(ro), self._const)
+                fn = self._programs[key] = _program(self.jax, cfg, pst, pro, key[1])
+            out = fn(pst.pack(st), pro.pack(ro), self._const, np.int64(phase or 0))
             self._write(pst.unpack(np.asarray(out)))
+
+    def _phase(self) -> int | None:
+        """The rows' common step count modulo every divider, if they share one."""
+        b, it = self.b, self.b.iopt
+        period = math.lcm(*(int(it[i]) for i in (vk.I_RATE_DIV, vk.I_FUS_DIV, vk.I_ATT_DIV)))
+        period = math.lcm(period, int(it[vk.I_AERO_DIV]))
+        ph = b.k[b.s_to > b.s_from] % period
+        return int(ph[0]) if len(ph) and (ph == ph[0]).all() else None
 
     def _state(self) -> dict[str, np.ndarray]:
         b = self.b
@@ -158,12 +168,18 @@ class JaxSubsteps:
 
 
 # -- the traced program ---------------------------------------------------------------------
-def _program(jax, cfg: _Static, pst: Packing, pro: Packing):
-    """``f(state, inputs, constants) -> state``, packed: every row's substeps, compiled."""
+def _program(jax, cfg: _Static, pst: Packing, pro: Packing, aligned: bool):
+    """``f(state, inputs, constants, phase) -> state``, packed: every row's substeps, compiled.
+
+    ``aligned``: every row's step count is ``phase`` modulo the firmware's and the airframe's
+    dividers at the call's start, so whether substep ``j`` ticks is the same for all rows, and
+    the ticks are real branches taken once for the batch rather than computed for every row on
+    every substep and selected.
+    """
     jnp = jax.numpy
     record = "rec" in [f[0] for f in pst.fields]
 
-    def row(x, y, const):
+    def row(x, y, const, phase):
         st, ro = pst.traced_unpack(jnp, x), pro.traced_unpack(jnp, y)
         s0, s1 = ro["s_from"], ro["s_to"]
         st = dict(st, stop=jnp.where(s0 < s1, s1, st["stop"]), running=s0 < s1)
@@ -171,7 +187,7 @@ def _program(jax, cfg: _Static, pst: Packing, pro: Packing):
         def body(q, j):
             s = s0 + j
             live = q["running"] & (s < s1)
-            nxt = _substep(jax, cfg, q, ro, s, const)
+            nxt = _substep(jax, cfg, q, ro, s, const, phase + j if aligned else None)
             if record:  # one row of the record, not the whole record, selected
                 rec = q["rec"].at[s].set(jnp.where(live, q["qpos"][:7], q["rec"][s]))
                 nxt, q = dict(nxt, rec=rec), dict(q, rec=rec)
@@ -179,11 +195,15 @@ def _program(jax, cfg: _Static, pst: Packing, pro: Packing):
 
         return pst.traced_pack(jnp, jax.lax.scan(body, st, jnp.arange(cfg.steps))[0])
 
-    return jax.jit(jax.vmap(row, in_axes=(0, 0, None)))
+    return jax.jit(jax.vmap(row, in_axes=(0, 0, None, None)))
 
 
-def _substep(jax, cfg: _Static, st: dict, ro: dict, s, const: dict) -> dict:
-    """One substep of one row: :func:`~nanoflie.envs.vector_step.substeps`'s loop body."""
+def _substep(jax, cfg: _Static, st: dict, ro: dict, s, const: dict, kb) -> dict:
+    """One substep of one row: :func:`~nanoflie.envs.vector_step.substeps`'s loop body.
+
+    ``kb``: the step count the ticks follow, the same for the whole batch (``None``: each
+    row's own, and every tick is computed and selected).
+    """
     jnp = jax.numpy
     kk = st["k"]
     t = kk * const["opt"][vk.OPT_DT]
@@ -192,16 +212,38 @@ def _substep(jax, cfg: _Static, st: dict, ro: dict, s, const: dict) -> dict:
     sd = jnp.where(fresh, st["sens_l"], ro["sens_b"])
     xm = jnp.where(fresh, st["xmat_l"], ro["xmat_b"])
     nc = jnp.where(fresh, st["ncon_l"], ro["ncon_b"])
-    # Under vmap a branch on a per-row value computes both sides; each side here returns only
-    # what it writes, and only that is selected.
-    st = _pick(
-        jnp, kk % cfg.iopt[vk.I_RATE_DIV] == 0, _tick(jax, cfg, st, ro, kk, t, const, sd), st
-    )
-    st = _pick(jnp, kk % cfg.iopt[vk.I_AERO_DIV] == 0, _aero(cfg, st, ro, t, const, xm, nc), st)
+    kt = kk if kb is None else kb
+    when = _Ticks(jax, kt, kb is not None)
+    st = when(cfg.iopt[vk.I_RATE_DIV], lambda q: _tick(jax, cfg, q, ro, t, const, sd, when), st)
+    st = when(cfg.iopt[vk.I_AERO_DIV], lambda q: _aero(cfg, q, ro, t, const, xm, nc), st)
     st = dict(st, k=kk + 1)
     free = st["h"][vk.H_GATE_OFF] != 0.0
     st = _pick(jnp, free, _fly(jnp, cfg, st, ro), st)
     return _pick(jnp, ~free, {"fresh": False, "stop": s, "running": False}, st)
+
+
+class _Ticks:
+    """``when(div, f, st)``: ``st`` updated by ``f`` on the substeps whose count ``div`` divides."""
+
+    def __init__(self, jax, k, shared: bool):
+        self.jax, self.k, self.shared = jax, k, shared
+
+    def due(self, div: int):
+        return True if div == 1 else self.k % div == 0
+
+    def __call__(self, div: int, f, st: dict) -> dict:
+        pred = self.due(div)
+        if pred is True:
+            return dict(st, **f(st))
+        jnp = self.jax.numpy
+        if not self.shared:
+            return _pick(jnp, pred, f(st), st)
+
+        def taken(q):
+            new = f(q)
+            return dict(q, **{k: jnp.asarray(v, dtype=q[k].dtype) for k, v in new.items()})
+
+        return self.jax.lax.cond(pred, taken, lambda q: q, st)
 
 
 def _pick(jnp, pred, new: dict, st: dict) -> dict:
@@ -224,7 +266,7 @@ def _receive(jax, cfg: _Static, st: dict, t) -> dict:
     return jax.lax.while_loop(arrived, take, st)
 
 
-def _tick(jax, cfg: _Static, st: dict, ro: dict, kk, t, const: dict, sd) -> dict:
+def _tick(jax, cfg: _Static, st: dict, ro: dict, t, const: dict, sd, when) -> dict:
     """The 500 Hz firmware tick (and the commander on attitude ticks)."""
     from nanoflie.envs.accel import airframe as af
     from nanoflie.envs.accel import firmware as fw
@@ -232,11 +274,11 @@ def _tick(jax, cfg: _Static, st: dict, ro: dict, kk, t, const: dict, sd) -> dict
     jnp = jax.numpy
     opt = const["opt"]
     flags = st["h"][vk.H_FLAGS].astype(jnp.int64)
-    flags = flags | jnp.where(kk % cfg.iopt[vk.I_FUS_DIV] == 0, TICK_FUSION, 0)
-    att = (kk % cfg.iopt[vk.I_ATT_DIV] == 0) & (cfg.iopt[vk.I_MOTORS] == 0)
-    flags = flags | jnp.where(att, TICK_ATTITUDE, 0)
-    cmd, v = af.command_kernel(st["cmd"], t, st["V"], opt)
-    cmd, v = jnp.where(att, cmd, st["cmd"]), jnp.where(att, v, st["V"])
+    flags = flags | jnp.where(when.due(cfg.iopt[vk.I_FUS_DIV]), TICK_FUSION, 0)
+    if cfg.iopt[vk.I_MOTORS] == 0:
+        flags = flags | jnp.where(when.due(cfg.iopt[vk.I_ATT_DIV]), TICK_ATTITUDE, 0)
+        st = when(cfg.iopt[vk.I_ATT_DIV], lambda q: _command(af, q, t, opt), st)
+    v = st["V"]
     i = cfg.iopt
     imu, v, fus, pid, out, ctrl = fw.onboard_tick(
         sd, i[vk.I_GYRO], i[vk.I_ACC], ro["noise"][st["n_used"]], st["imu_p"], v, st["fus"],
@@ -244,8 +286,14 @@ def _tick(jax, cfg: _Static, st: dict, ro: dict, kk, t, const: dict, sd) -> dict
         st["out"], opt[vk.OPT_ATT_DT], opt[vk.OPT_RATE_DT], st["ctrl"], i[vk.I_CTRL0], flags,
     )  # fmt: skip
     return dict(
-        cmd=cmd, V=v, imu_p=imu, fus=fus, pid=pid, out=out, ctrl=ctrl, n_used=st["n_used"] + 1
+        cmd=st["cmd"], V=v, imu_p=imu, fus=fus, pid=pid, out=out, ctrl=ctrl, n_used=st["n_used"] + 1
     )  # fmt: skip
+
+
+def _command(af, st: dict, t, opt) -> dict:
+    """The commander on an attitude tick: the setpoint (or its timeouts) into ``V``."""
+    cmd, v = af.command_kernel(st["cmd"], t, st["V"], opt)
+    return {"cmd": cmd, "V": v}
 
 
 def _aero(cfg: _Static, st: dict, ro: dict, t, const: dict, xm, nc) -> dict:
