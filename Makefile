@@ -30,7 +30,7 @@ fly: $(VENV)/.installed
 # The test-only extras: Ray (the sweep's cluster backend test) and playwright with the system's
 # Chromium (the report's browser test). Best effort: without them those two tests skip.
 $(VENV)/.test-extras: $(VENV)/.installed
-	$(PY) -m pip install -q -e ".[dev,ray,browser]" || echo "ray/playwright not installed: their tests will skip"
+	$(PY) -m pip install -q -e ".[dev,ray,browser,accel]" || echo "ray/playwright/jax not installed: their tests will skip"
 	@if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null; then \
 	  echo "installing chromium for the report's browser test"; \
 	  if [ "$$(id -u)" = 0 ]; then (apt-get update -qq && apt-get install -y -qq chromium) >/dev/null 2>&1; \

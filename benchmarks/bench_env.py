@@ -90,7 +90,8 @@ def bench_vector_env(
     """The vector env at ``num_envs``: steps per second of all envs together.
 
     ``physics="freeflight"``: the compiled free-flight step while the contact gate has the
-    contacts off (MuJoCo near anything the vehicle could touch).
+    contacts off (MuJoCo near anything the vehicle could touch); ``"jax"``: the same on JAX
+    (the GPU where JAX has one), with the device and the first step's compile time recorded.
     """
     import gymnasium
 
@@ -109,7 +110,9 @@ def bench_vector_env(
     rng = np.random.default_rng(0)
     hover = env.unwrapped.hover_action
     noise = (0.02 * rng.standard_normal((64, num_envs, 4))).astype(np.float32)
-    env.step(hover)  # the compiled kernels load outside the timing
+    w0 = time.perf_counter()
+    env.step(hover)  # the compiled kernels load (JAX: compile) outside the timing
+    first_step_s = time.perf_counter() - w0
     calls = 0
     wall0 = time.perf_counter()
     while True:
@@ -126,14 +129,26 @@ def bench_vector_env(
         "physics": physics,
         "nthread": nthread,
         "build_and_reset_s": build_s,
+        "first_step_s": first_step_s,
         "calls": calls,
         "steps_per_s": steps / wall,
         "sim_s_per_wall_s": steps * dt / wall,
         "us_per_env_step": 1e6 * wall / steps,
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }
+    if physics == "jax":
+        import jax
+
+        out["jax_device"] = str(jax.devices()[0])
     env.close()
     return out
+
+
+def vector_physics() -> tuple[str, ...]:
+    """The vector env's physics paths this machine can run (``jax`` where JAX is installed)."""
+    from nanoflie.envs import accel
+
+    return ("mujoco", "freeflight") + (("jax",) if accel.available() else ())
 
 
 def bench_env(
@@ -184,7 +199,7 @@ def bench_env(
     if num_envs:
         out["vector"] = [
             bench_vector_env(n, min(seconds, 5.0), physics=ph)
-            for ph in ("mujoco", "freeflight")
+            for ph in vector_physics()
             for n in num_envs
         ]
     return out

@@ -6,7 +6,9 @@ Measured in one run on one machine, with the load average beside each figure:
   vector env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``) at each
   batch size,
   with MuJoCo stepping every vehicle (``physics="mujoco"``) and with the compiled free-flight
-  step while the contact gate has the contacts off (``physics="freeflight"``);
+  step while the contact gate has the contacts off (``physics="freeflight"``), and where JAX
+  is installed in this venv (``nanoflie[accel]``) the same on JAX (``physics="jax"``, on the
+  GPU where JAX has one);
 - crazyflow (PyPI) ``ReachPosEnv``, JAX on the CPU, 500 Hz env steps, at the same batch sizes;
 - gym-pybullet-drones ``HoverAviary`` (kinematic observations, RPM actions, 30 Hz control).
 
@@ -138,7 +140,7 @@ def run_peer(python: str | None, peer: str, num_envs: int, seconds: float) -> di
 # -- nanoflie (this venv) ---------------------------------------------------------------------
 def nanoflie_figures(sizes: list[int], seconds: float) -> list[dict]:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_env import bench_env, bench_vector_env
+    from bench_env import bench_env, bench_vector_env, vector_physics
 
     single = bench_env(seconds)
     out = [
@@ -153,12 +155,13 @@ def nanoflie_figures(sizes: list[int], seconds: float) -> list[dict]:
         }
         for s in (single, single["freeflight"])
     ]
-    for n, physics in [(n, ph) for ph in ("mujoco", "freeflight") for n in sizes]:
+    for n, physics in [(n, ph) for ph in vector_physics() for n in sizes]:
         v = bench_vector_env(n, seconds, physics=physics)
+        where = f", {v['jax_device']}" if "jax_device" in v else ""
         out.append(
             {
                 "peer": "nanoflie",
-                "env": f"Hover-v0 (vector env, {physics})",
+                "env": f"Hover-v0 (vector env, {physics}{where})",
                 "num_envs": n,
                 "control_hz": single["control_hz"],
                 "steps_per_s": v["steps_per_s"],

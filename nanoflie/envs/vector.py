@@ -97,6 +97,12 @@ class FlightVectorEnv(VectorEnv):
             raise ValueError("the vector envs do not render; use the single env for frames")
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if physics not in ("mujoco", "freeflight", "jax"):
+            raise ValueError(f"physics must be 'mujoco', 'freeflight' or 'jax', got {physics!r}")
+        if physics == "jax":
+            from nanoflie.envs.accel import require_jax
+
+            require_jax()  # a clear error now, not at the first reset
         self.num_envs = n = int(num_envs)
         self.envs = [
             self.env_class(action_level, observation_source, config=config) for _ in range(n)

@@ -38,6 +38,10 @@ def ticks_in(k0: np.ndarray, n: np.ndarray, div: int) -> np.ndarray:
     return np.where(n > 0, (k0 + n - 1) // div - (k0 - 1) // div, 0)
 
 
+#: The vector env's physics: MuJoCo's batch for every step (the reference); the compiled
+#: free-flight step away from contact (numba); the same on JAX (:mod:`nanoflie.envs.accel`).
+PHYSICS = ("mujoco", "freeflight", "jax")
+
 #: Batches of at least this many rows step them on several threads (below, a thread launch
 #: costs more than it saves).
 PARALLEL_MIN_ROWS = 32
@@ -93,9 +97,14 @@ class VehicleBatch:
         self.k = np.zeros(n, dtype=np.int64)
         self.mode_flag = _MODE_FLAGS[action_level]
         self.record = record
-        if physics not in ("mujoco", "freeflight"):
-            raise ValueError(f"physics must be 'mujoco' or 'freeflight', got {physics!r}")
-        self.free = physics == "freeflight"
+        if physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {PHYSICS}, got {physics!r}")
+        self.free = physics != "mujoco"
+        self._accel = None
+        if physics == "jax":
+            from nanoflie.envs.accel.substeps import JaxSubsteps
+
+            self._accel = JaxSubsteps(self)
         self.ffp = np.zeros((n, P_SIZE))
         self._ff_checked = False
         self._constants(world, vehicle, env_options, action_level)
@@ -311,6 +320,9 @@ class VehicleBatch:
         return np.where(self.fresh, self.ncon_l, self.ncon_b)
 
     def _substeps(self, free: bool) -> None:
+        if free and self._accel is not None:  # physics="jax": the whole free call on JAX
+            self._accel()
+            return
         # Large batches spread the rows over numba's threads (each row's bits are the same).
         kernel = (
             vs.substeps_parallel if self.n >= PARALLEL_MIN_ROWS and THREADS > 1 else vs.substeps
