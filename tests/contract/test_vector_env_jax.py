@@ -122,3 +122,25 @@ def test_phase_is_shared_only_when_every_running_row_agrees():
     assert js._phase() == 0
     b.k = np.array([23, 13, 0])
     assert js._phase() == 3
+
+
+def _gpu() -> bool:
+    if not accel.available():
+        return False
+    import jax
+
+    return any(d.platform == "gpu" for d in jax.devices())
+
+
+@pytest.mark.skipif(not _gpu(), reason="no GPU for JAX (the CPU runs the tests above)")
+def test_on_a_gpu_the_program_runs_there():
+    import jax
+
+    vec = gymnasium.make_vec(
+        "nanoflie/Hover-v0", num_envs=64, vectorization_mode="vector_entry_point", physics="jax"
+    )
+    vec.reset(seed=0)
+    vec.step(vec.unwrapped.hover_action)
+    js = vec.unwrapped._batch._accel
+    assert js._const["opt"].devices() == {jax.devices("gpu")[0]}
+    vec.close()

@@ -17,6 +17,7 @@ gathered from their windows first (a few per row), not the whole windows.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -58,6 +59,13 @@ class Packing:
             self.fields.append((name, a.shape[1:], a.dtype, o, size))
             o += size
         self.width = o
+        self._key = tuple((n, sh, dt.str) for n, sh, dt, *_ in self.fields)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Packing) and self._key == other._key
+
+    def __hash__(self) -> int:
+        return hash(self._key)
 
     def pack(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
         n = len(next(iter(arrays.values())))
@@ -91,7 +99,6 @@ class JaxSubsteps:
     def __init__(self, batch):
         self.jax = require_jax()
         self.b = batch
-        self._programs: dict[int, object] = {}
         self._packs: tuple[Packing, Packing] | None = None
         self._const = None
 
@@ -109,11 +116,8 @@ class JaxSubsteps:
             if self._const is None:
                 self._const = self._constants()
             phase = self._phase()
-            key = (steps, phase is not None)
-            fn = self._programs.get(key)
-            if fn is None:
-                cfg = _Static(tuple(int(x) for x in b.iopt), int(b.queue.shape[1]), steps)
-                fn = self._programs[key] = _program(self.jax, cfg, pst, pro, key[1])
+            cfg = _Static(tuple(int(x) for x in b.iopt), int(b.queue.shape[1]), steps)
+            fn = _program(self.jax, cfg, pst, pro, phase is not None)
             out = fn(pst.pack(st), pro.pack(ro), self._const, np.int64(phase or 0))
             self._write(pst.unpack(np.asarray(out)))
 
@@ -168,6 +172,7 @@ class JaxSubsteps:
 
 
 # -- the traced program ---------------------------------------------------------------------
+@functools.lru_cache(maxsize=64)  # batches of the same layout share their compiled programs
 def _program(jax, cfg: _Static, pst: Packing, pro: Packing, aligned: bool):
     """``f(state, inputs, constants, phase) -> state``, packed: every row's substeps, compiled.
 
