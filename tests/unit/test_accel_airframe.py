@@ -11,15 +11,17 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from deferred_import import Deferred
 
-jax = pytest.importorskip("jax")
+from nanoflie.envs import accel
+from nanoflie.sim import airframe_kernels as vk
+from nanoflie.sim import freeflight as ffm
+from nanoflie.sim.onboard_tick import V_PWM, V_SCALE
 
-from nanoflie.envs import accel  # noqa: E402
-from nanoflie.envs.accel import airframe as ja  # noqa: E402
-from nanoflie.envs.accel import physics as jp  # noqa: E402
-from nanoflie.sim import airframe_kernels as vk  # noqa: E402
-from nanoflie.sim import freeflight as ffm  # noqa: E402
-from nanoflie.sim.onboard_tick import V_PWM, V_SCALE  # noqa: E402
+pytestmark = pytest.mark.skipif(not accel.available(), reason="JAX is not installed")
+jax = Deferred("jax")
+ja = Deferred("nanoflie.envs.accel.airframe")
+jp = Deferred("nanoflie.envs.accel.physics")  # imported when a test first uses them
 
 N = 256
 BIT = 16  # mjDSBL_CONTACT

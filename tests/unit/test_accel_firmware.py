@@ -11,25 +11,26 @@ from __future__ import annotations
 
 import itertools
 
+import gymnasium
 import numpy as np
 import pytest
+from deferred_import import Deferred
 
-jax = pytest.importorskip("jax")
-
-import gymnasium  # noqa: E402
-
-import nanoflie.envs  # noqa: E402, F401  (registers the envs)
-from nanoflie.envs import accel  # noqa: E402
-from nanoflie.envs.accel import firmware as fw  # noqa: E402
-from nanoflie.pid import saturate_int16, wrap_deg  # noqa: E402
-from nanoflie.sim import onboard_tick as ot  # noqa: E402
-from nanoflie.sim.firmware.mixer import mix_kernel  # noqa: E402
-from nanoflie.sim.firmware.stabilizer import (  # noqa: E402
+import nanoflie.envs  # noqa: F401  (registers the envs)
+from nanoflie.envs import accel
+from nanoflie.pid import saturate_int16, wrap_deg
+from nanoflie.sim import onboard_tick as ot
+from nanoflie.sim.firmware.mixer import mix_kernel
+from nanoflie.sim.firmware.stabilizer import (
     MODE_ON_ERROR,
     MODE_SHIFT,
     MODE_VBAT_COMP,
     MODE_YAW_RATE,
 )
+
+pytestmark = pytest.mark.skipif(not accel.available(), reason="JAX is not installed")
+jax = Deferred("jax")
+fw = Deferred("nanoflie.envs.accel.firmware")  # imported when a test first uses them
 
 BITS = (
     ot.TICK_FUSION, ot.TICK_ATTITUDE, ot.TICK_RATES, ot.TICK_MOTORS,
