@@ -132,8 +132,9 @@ def _gpu() -> bool:
     return any(d.platform == "gpu" for d in jax.devices())
 
 
-@pytest.mark.skipif(not _gpu(), reason="no GPU for JAX (the CPU runs the tests above)")
 def test_on_a_gpu_the_program_runs_there():
+    if not _gpu():  # asked when the test runs: asking JAX starts its threads
+        pytest.skip("no GPU for JAX (the CPU runs the tests above)")
     import jax
 
     vec = gymnasium.make_vec(
