@@ -87,6 +87,32 @@ def test_the_per_row_program_matches_too(monkeypatch):
         assert w["obs"] < 1e-4 and w["rew"] < 1e-9
 
 
+@needs_jax
+def test_nan_and_inf_actions_as_on_the_cpu():
+    vecs = [
+        gymnasium.make_vec(
+            "nanoflie/Hover-v0",
+            num_envs=N,
+            vectorization_mode="vector_entry_point",
+            physics=p,
+            config={"episode_s": 1.0},
+        )  # fmt: skip
+        for p in ("freeflight", "jax")
+    ]
+    for v in vecs:
+        v.reset(seed=1)
+    hover = vecs[0].unwrapped.hover_action
+    for k in range(40):
+        a = hover.astype(np.float32)
+        a[1] = np.nan if k < 10 else a[1]
+        a[2] = np.inf if 15 <= k < 18 else a[2]
+        (o0, r0, t0, *_), (o1, r1, t1, *_) = (v.step(a) for v in vecs)
+        assert np.isfinite(o1).all() and np.array_equal(t0, t1), k
+        assert np.abs(o0 - o1).max() < 1e-4 and np.abs(r0 - r1).max() < 1e-9, k
+    for v in vecs:
+        v.close()
+
+
 def test_jax_without_jax_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(accel, "available", lambda: False)
     with pytest.raises(ImportError, match=r"nanoflie\[accel\]"):
