@@ -171,3 +171,27 @@ def test_on_a_gpu_the_program_runs_there():
     js = vec.unwrapped._batch._accel
     assert js._const["opt"].devices() == {jax.devices("gpu")[0]}
     vec.close()
+
+
+@needs_jax
+def test_calls_of_any_length_match():
+    # The batch advanced straight by uneven step counts (and a row left out): the program's
+    # layout follows each call's longest row, and every row agrees with numba's.
+    vecs = [
+        gymnasium.make_vec(
+            "nanoflie/Hover-v0", num_envs=N, vectorization_mode="vector_entry_point", physics=p
+        )
+        for p in ("freeflight", "jax")
+    ]
+    for v in vecs:
+        v.reset(seed=8)
+        v.step(v.unwrapped.hover_action)
+    bs = [v.unwrapped._batch for v in vecs]
+    for n in ([7, 7, 7], [3, 10, 10], [12, 4, 0], [30, 1, 5]):
+        for b in bs:
+            b.advance(np.array(n))
+        assert np.array_equal(bs[0].k, bs[1].k), n
+        assert np.abs(bs[0].qpos - bs[1].qpos).max() < 1e-12, n
+        assert np.abs(bs[0].V - bs[1].V).max() < 1e-9, n
+    for v in vecs:
+        v.close()

@@ -7,11 +7,11 @@ the 100 Hz airframe tick and, while the contact gate has the contacts off, the f
 physics step; a row whose gate has the contacts on stops with its step pending (``stop[i]``),
 for MuJoCo to take on the host.
 
-The rows run under ``jax.vmap`` and the substeps under ``jax.lax.scan`` over the longest
-period the batch can ask for, each row masked once it is done, so one compiled program serves
-every call of the same batch. The batch's arrays stay the reference: each call copies the
-state in, and the results back into those arrays, so the host's MuJoCo steps, resets and
-observations see what they always see. The IMU and disturbance draws a period can use are
+The rows run under ``jax.vmap`` and the substeps under ``jax.lax.scan`` over the call's
+longest row, each row masked once it is done; the compiled program is kept for every later
+call (of any batch) with the same layout. The batch's arrays stay the reference: each call
+copies the state in, and the results back into those arrays, so the host's MuJoCo steps,
+resets and observations see what they always see. The IMU and disturbance draws a period can use are
 gathered from their windows first (a few per row), not the whole windows.
 """
 
@@ -27,8 +27,7 @@ from nanoflie.envs.accel import require_jax, x64
 from nanoflie.sim import airframe_kernels as vk
 from nanoflie.sim.onboard_tick import TICK_ATTITUDE, TICK_FUSION
 
-# The per-row state a call carries, in order: the batch attribute (or None where it is built
-# here) and whether the call writes it back.
+# The batch's per-row arrays a call carries and writes back (by attribute name).
 _ROW_STATE = (
     "k", "fresh", "queue", "q_head", "q_len", "cmd", "V", "fus", "pid", "out", "imu_p",
     "bat", "h", "qpos", "qvel", "act", "ctrl", "dflags", "sens_l", "xmat_l", "ncon_l",
@@ -99,7 +98,7 @@ class JaxSubsteps:
     def __init__(self, batch):
         self.jax = require_jax()
         self.b = batch
-        self._packs: tuple[Packing, Packing] | None = None
+        self._iopt: tuple[int, ...] | None = None  # the batch's constants, once it has them
         self._const = None
 
     def __call__(self) -> None:
@@ -109,14 +108,15 @@ class JaxSubsteps:
         if steps <= 0:
             return
         st, ro = self._state(), self._inputs(steps)
-        if self._packs is None:
-            self._packs = Packing(st), Packing(ro)
-        pst, pro = self._packs
+        # The layouts follow the call: the draw windows grow with its longest row, the record
+        # with the batch's longest period.
+        pst, pro = Packing(st), Packing(ro)
         with x64():
             if self._const is None:
                 self._const = self._constants()
+                self._iopt = tuple(int(x) for x in b.iopt)
             phase = self._phase()
-            cfg = _Static(tuple(int(x) for x in b.iopt), int(b.queue.shape[1]), steps)
+            cfg = _Static(self._iopt, int(b.queue.shape[1]), steps)
             fn = _program(self.jax, cfg, pst, pro, phase is not None)
             out = fn(pst.pack(st), pro.pack(ro), self._const, np.int64(phase or 0))
             self._write(pst.unpack(np.asarray(out)))
