@@ -100,6 +100,7 @@ class JaxSubsteps:
         self.b = batch
         self._iopt: tuple[int, ...] | None = None  # the batch's constants, once it has them
         self._const = None
+        self._packs: dict[tuple, tuple[Packing, Packing]] = {}
 
     def __call__(self) -> None:
         """The batch's ``substeps`` call with ``free`` set, on JAX; results in the batch."""
@@ -110,7 +111,11 @@ class JaxSubsteps:
         st, ro = self._state(), self._inputs(steps)
         # The layouts follow the call: the draw windows grow with its longest row, the record
         # with the batch's longest period.
-        pst, pro = Packing(st), Packing(ro)
+        key = (steps, st["rec"].shape if "rec" in st else None)
+        packs = self._packs.get(key)
+        if packs is None:
+            packs = self._packs[key] = Packing(st), Packing(ro)
+        pst, pro = packs
         with x64():
             if self._const is None:
                 self._const = self._constants()
