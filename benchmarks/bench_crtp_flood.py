@@ -1,6 +1,6 @@
 """Flood soak of ``serve``'s CRTP peer: its memory stays flat and it answers after the flood.
 
-A real :class:`~nanoflie.serve.SimServer` (scenario ``hover_mocap``, real-time stepping, the
+A real :class:`~nanoflie.serve.server.SimServer` (scenario ``hover_mocap``, real-time stepping, the
 default link model) runs in a child process so that its RSS is measured alone. The parent
 sends 100,000 TOC-info requests (``5c 03``) as fast as loopback takes them, then a full-size
 echo flood (``fc`` plus 29 bytes) for ``seconds``, sampling the child's RSS every
@@ -28,7 +28,7 @@ import psutil
 SERVER = r"""
 import json, sys, threading
 from nanoflie.scenario import load_scenario
-from nanoflie.serve import SimServer
+from nanoflie.serve.server import SimServer
 srv = SimServer(load_scenario("hover_mocap"), port=0).start()
 stop = threading.Event()
 threading.Thread(target=srv.run, args=(stop,), daemon=True).start()

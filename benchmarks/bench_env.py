@@ -146,7 +146,7 @@ def bench_vector_env(
 
 def vector_physics() -> tuple[str, ...]:
     """The vector env's physics paths this machine can run (``jax`` where JAX is installed)."""
-    from nanoflie.envs import accel
+    from nanoflie.sim import accel
 
     return ("mujoco", "freeflight") + (("jax",) if accel.available() else ())
 

@@ -102,7 +102,7 @@ def bench_kinect(n: int = 100) -> dict[str, Any]:
         out[f"tracker_ms_downsample{s}"] = _time(
             lambda det=det, it=it: det.detect(frames[next(it) % len(frames)], B), n)
     # the whole tracker as a flight runs it: detection, tracking filter and poses (mode "both")
-    from nanoflie.messages import DepthFrame
+    from nanoflie.core.messages import DepthFrame
 
     tr = KinectTracker(KinectTrackerOptions(mode="both", background=BackgroundOptions(n_frames=10)))
     for i in range(10):

@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 
 import nanoflie  # noqa: F401  (selects the EGL backend before mujoco loads)
-from nanoflie.flight import fly
+from nanoflie.flight.sim import fly
+from nanoflie.pose_sources import FlightObserver
 from nanoflie.scenario import load_scenario
-from nanoflie.sources import FlightObserver
 from nanoflie.viz import rerun_observer
 
 

@@ -20,9 +20,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from nanoflie.core.geometry.camera_models import pal_fisheye_default
 from nanoflie.estimation.vislam import geometry as g
 from nanoflie.estimation.vislam.ransac import RelativeTranslationOptions
-from nanoflie.geometry.camera_models import pal_fisheye_default
 
 N_POINTS = 200
 OUTLIER_FRACTION = 0.3

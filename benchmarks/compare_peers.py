@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(PEERS[a.peer](int(a.num_envs), a.seconds)))
         return 0
     sizes = [int(x) for x in a.num_envs.split(",")]
-    from nanoflie.bench import _machine
+    from nanoflie.commands.bench import _machine
 
     out = {
         "machine": _machine(),

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-MAIN = "import sys; from nanoflie.cli import main; sys.exit(main(sys.argv[1:]))"
+MAIN = "import sys; from nanoflie.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
 MANIFEST = "recording.yaml"
 
@@ -81,7 +81,7 @@ def _usable(dataset: Path) -> tuple[int | None, str]:
     """Frames the dataset reader keeps and its warning (in a child: a clean logger)."""
     code = ("import logging, sys, io\n"
             "buf = io.StringIO(); logging.basicConfig(stream=buf, level=logging.WARNING)\n"
-            "from nanoflie.dataset import load_euroc\n"
+            "from nanoflie.analysis.dataset import load_euroc\n"
             "ds = load_euroc(sys.argv[1])\n"
             "print(len(ds.cam0) if ds.cam0 is not None else 0, ds.complete)\n"
             "print(buf.getvalue().strip().replace(chr(10), ' | '))\n")

@@ -22,11 +22,11 @@ import time
 
 import numpy as np
 
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.flight import fly
-from nanoflie.outputs import compute_metrics
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.flight.outputs import compute_metrics
+from nanoflie.flight.sim import fly
+from nanoflie.pose_sources import FlightObserver
 from nanoflie.scenario import load_scenario
-from nanoflie.sources import FlightObserver
 
 CONTROLS = ("raw", "filtered")
 THESIS = {

@@ -15,8 +15,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from nanoflie.flight import fly
-from nanoflie.outputs import compute_metrics
+from nanoflie.flight.outputs import compute_metrics
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 SCENARIOS = ("hover_mocap", "hover_mocap_lag75", "hover_mocap_lag100")

@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from nanoflie.flight import fly
-from nanoflie.outputs import compute_metrics
+from nanoflie.flight.outputs import compute_metrics
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 XY_STEP = 0.5

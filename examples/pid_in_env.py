@@ -17,12 +17,12 @@ import gymnasium as gym
 import numpy as np
 
 import nanoflie.envs  # noqa: F401  (registers the envs)
+from nanoflie.analysis.metrics import hover_metrics
 from nanoflie.control.position import ThesisPositionController
+from nanoflie.core.messages import Goal, PoseEstimate
 from nanoflie.envs.actions import unit_from_thrust
 from nanoflie.envs.observations import obs_slice
 from nanoflie.envs.options import EnvOptions, HoverOptions
-from nanoflie.messages import Goal, PoseEstimate
-from nanoflie.metrics import hover_metrics
 from nanoflie.scenario import Scenario, load_scenario
 
 P, Q = obs_slice("p_BinW"), obs_slice("q_WtoB_wxyz")
@@ -76,7 +76,7 @@ def fly_env(sc: Scenario, seed: int, settle_s: float, hover_s: float) -> dict:
 
 
 def fly_reference(sc: Scenario, seed: int) -> dict:
-    from nanoflie.flight import fly
+    from nanoflie.flight.sim import fly
 
     result = fly(sc, seed=seed)
     a = result.log.arrays()

@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 import nanoflie.envs  # noqa: F401  (registers the envs)
-from nanoflie.metrics import hover_metrics
+from nanoflie.analysis.metrics import hover_metrics
 
 # Thrust mapped to 42000..60000 PWM so that a = 0 is near hover (about 51,000 here): the
 # default 0..60000 puts hover at a = 0.7, which makes early exploration fall out of the sky.

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.geometry.rotation import yaw_from_quat
-from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
-from nanoflie.pid import PidGains, PidState, pid_step, wrap_deg
+from nanoflie.core.config import bounded
+from nanoflie.core.geometry.rotation import yaw_from_quat
+from nanoflie.core.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
+from nanoflie.firmware.pid import PidGains, PidState, pid_step, wrap_deg
 
 
 @dataclass(frozen=True)

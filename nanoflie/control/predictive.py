@@ -27,10 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from nanoflie.config import bounded
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
-from nanoflie.pid import wrap_deg
+from nanoflie.core.config import bounded
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
+from nanoflie.firmware.pid import wrap_deg
 
 
 @dataclass(frozen=True)

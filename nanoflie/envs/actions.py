@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from nanoflie.core.messages import Setpoint
 from nanoflie.envs.options import ActionLimits
-from nanoflie.messages import Setpoint
 
 #: Names of the action components per level, in order.
 ACTION_NAMES: dict[str, tuple[str, ...]] = {

@@ -19,12 +19,12 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from nanoflie.assemble import build_world
-from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
+from nanoflie.core.constants import DEG_PER_RAD, GRAVITY_M_S2
+from nanoflie.core.geometry.rotation import quat_from_rpy
+from nanoflie.core.messages import Setpoint
+from nanoflie.core.rng import RandomStreams
 from nanoflie.envs.options import EnvOptions, RandomizationOptions, StartOptions
-from nanoflie.geometry.rotation import quat_from_rpy
-from nanoflie.messages import Setpoint
-from nanoflie.rng import RandomStreams
+from nanoflie.flight.assemble import build_world
 from nanoflie.sim.crazyflie import SimCrazyflie
 from nanoflie.sim.power import pwm_for_thrust, resolve_motors
 from nanoflie.sim.world import WorldOptions

@@ -263,6 +263,6 @@ def _override(cls, base, value):
         )
     from dataclasses import asdict
 
-    from nanoflie.config import from_dict
+    from nanoflie.core.config import from_dict
 
     return from_dict(cls, {**asdict(base), **value}, key="reset options")

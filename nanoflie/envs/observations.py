@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
-from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
-from nanoflie.jit import njit
+from nanoflie.core.constants import GRAVITY_M_S2, RAD_PER_DEG
+from nanoflie.core.jit import njit
 from nanoflie.sim.mocap import MocapOptions, MocapSource
 
 GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)  # MPU-6050 at +/-2000 deg/s

@@ -2,7 +2,7 @@
 
 Every limit, weight and range of the envs lives here; :func:`load_env_options` builds
 :class:`EnvOptions` from a plain mapping (YAML) with the project's validation, so a bad key
-gets a :class:`~nanoflie.errors.ScenarioError` naming it and the allowed values.
+gets a :class:`~nanoflie.core.errors.ScenarioError` naming it and the allowed values.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from nanoflie.config import bounded, from_dict
+from nanoflie.core.config import bounded, from_dict
 from nanoflie.sim.crazyflie import VehicleOptions
 from nanoflie.sim.mocap import MocapOptions
 

@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
+from nanoflie.core.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.envs.base import FlightEnv
 from nanoflie.envs.hover import HoverEnv
 from nanoflie.envs.observations import MocapPose
@@ -100,7 +100,7 @@ class FlightVectorEnv(VectorEnv):
         if physics not in ("mujoco", "freeflight", "jax"):
             raise ValueError(f"physics must be 'mujoco', 'freeflight' or 'jax', got {physics!r}")
         if physics == "jax":
-            from nanoflie.envs.accel import require_jax
+            from nanoflie.sim.accel import require_jax
 
             require_jax()  # a clear error now, not at the first reset
         self.num_envs = n = int(num_envs)

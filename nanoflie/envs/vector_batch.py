@@ -20,9 +20,9 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+from nanoflie.core.jit import THREADS
 from nanoflie.envs import vector_step as vs
 from nanoflie.envs.vector_streams import DisturbanceWindows, ImuWindows, UplinkDraws
-from nanoflie.jit import THREADS
 from nanoflie.sim import airframe_kernels as vk
 from nanoflie.sim.freeflight import P_SIZE, freeflight_params
 from nanoflie.sim.onboard_tick import TICK_MOTORS, TICK_RATES, V_BIAS, V_SCALE, V_SIZE
@@ -39,7 +39,7 @@ def ticks_in(k0: np.ndarray, n: np.ndarray, div: int) -> np.ndarray:
 
 
 #: The vector env's physics: MuJoCo's batch for every step (the reference); the compiled
-#: free-flight step away from contact (numba); the same on JAX (:mod:`nanoflie.envs.accel`).
+#: free-flight step away from contact (numba); the same on JAX (:mod:`nanoflie.sim.accel`).
 PHYSICS = ("mujoco", "freeflight", "jax")
 
 #: Batches of at least this many rows step them on several threads (below, a thread launch
@@ -102,7 +102,7 @@ class VehicleBatch:
         self.free = physics != "mujoco"
         self._accel = None
         if physics == "jax":
-            from nanoflie.envs.accel.substeps import JaxSubsteps
+            from nanoflie.sim.accel.substeps import JaxSubsteps
 
             self._accel = JaxSubsteps(self)
         self.ffp = np.zeros((n, P_SIZE))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nanoflie.jit import njit, njit_parallel, prange
+from nanoflie.core.jit import njit, njit_parallel, prange
 from nanoflie.sim.airframe_kernels import (
     H_FLAGS,
     H_GATE_OFF,
@@ -160,6 +160,6 @@ def _substeps(
             fresh[i] = True
 
 
-#: One thread, and the same loop on :data:`~nanoflie.jit.THREADS` threads (for large batches).
+#: One thread, and the same loop on :data:`~nanoflie.core.jit.THREADS` threads (for large batches).
 substeps = njit(_substeps)
 substeps_parallel = njit_parallel(_substeps)

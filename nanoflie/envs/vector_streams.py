@@ -1,7 +1,7 @@
 """The vector env's random streams: each vehicle's IMU, disturbance and uplink draws, in blocks.
 
 Each vehicle of the single env draws from three dedicated generators while it flies (see
-:class:`~nanoflie.rng.RandomStreams`): ``imu`` (:class:`~nanoflie.sim.sensors.imu.ImuNoise`,
+:class:`~nanoflie.core.rng.RandomStreams`): ``imu`` (:class:`~nanoflie.sim.sensors.imu.ImuNoise`,
 normal blocks of 4096 x 9), ``disturbance`` (:class:`~nanoflie.sim.aero.Disturbance`: normal
 blocks of 4096 x 7, and one uniform per 100 Hz tick between them for the gusts) and ``uplink``
 (:class:`~nanoflie.sim.link.DelayLine`: 2048 normals then 2048 uniforms, one pair per packet).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-from nanoflie.errors import LinkError
+from nanoflie.core.errors import LinkError
 
 
 class MissingDependencyError(LinkError, ImportError):

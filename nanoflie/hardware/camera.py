@@ -1,6 +1,6 @@
 """The analog PAL camera through a USB digitiser (``/dev/videoN``), a video file or a URL.
 
-:class:`VideoCaptureSource` implements the :class:`~nanoflie.ports.FrameSource` port with
+:class:`VideoCaptureSource` implements the :class:`~nanoflie.core.ports.FrameSource` port with
 OpenCV's ``VideoCapture``. A reader thread grabs frames as they come and queues them; each
 frame is stamped ``t_receive`` (host clock) when ``read`` returns and ``t_capture =
 t_receive - input_lag_s``, where the input lag is the digitiser chain's measured delay
@@ -10,7 +10,7 @@ A live device drops the oldest queued frame when the consumer falls behind (the 
 frame is what the estimator wants); a file is read without drops, as fast as it is consumed.
 
 A URL (``http://...``, e.g. the ``nanoflie serve`` video stream of
-:mod:`nanoflie.hardware.streams`) is opened through FFmpeg with ``open_timeout_s`` as its open
+:mod:`nanoflie.wire.side_streams`) is opened through FFmpeg with ``open_timeout_s`` as its open
 and read timeouts and ``ffmpeg_options`` (by default a 32-byte format probe: FFmpeg otherwise
 reads 5 MB, a dozen frames, before it opens, and hands them over late). A read that fails (a
 corrupt frame, a stall past the timeout) is counted in ``failed_reads`` and skipped; after
@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.errors import FrameError
-from nanoflie.messages import CameraFrame
+from nanoflie.core.config import bounded
+from nanoflie.core.errors import FrameError
+from nanoflie.core.messages import CameraFrame
 
 logger = logging.getLogger(__name__)
 

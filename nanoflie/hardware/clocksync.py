@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 STAMP_BITS = 24
 STAMP_MODULUS_MS = 1 << STAMP_BITS

@@ -1,10 +1,10 @@
-"""A real (or served) Crazyflie as the :class:`~nanoflie.ports.Vehicle` port, through cflib.
+"""A real (or served) Crazyflie as the :class:`~nanoflie.core.ports.Vehicle` port, through cflib.
 
 :class:`CflibVehicle` connects by URI (``radio://0/80/2M/E7E7E7E7E7`` or
 ``udp://127.0.0.1:19850`` for ``nanoflie serve``), caches the TOCs, starts up to four log blocks
 (attitude ``stabilizer.*``, IMU ``gyro.*`` + ``acc.*``, battery ``pm.*``; barometer ``baro.*``
 when ``baro_period_ms`` > 0) and turns their callbacks into a queue of
-:class:`~nanoflie.messages.Attitude`, :class:`ImuSample`, :class:`Battery` and :class:`Baro`
+:class:`~nanoflie.core.messages.Attitude`, :class:`ImuSample`, :class:`Battery` and :class:`Baro`
 messages, stamped on the host clock (see :mod:`.clocksync`: pings on the
 LINKCTRL echo channel plus the log packets' firmware stamps).
 
@@ -12,7 +12,7 @@ Never hangs: cflib has no timeouts over UDP, so every blocking cflib call runs u
 :func:`call_with_timeout`, the connection waits on events with timeouts, and a watchdog
 declares the link lost when nothing has come back for ``link_timeout_s`` (the echo pings
 come back every ``ping_period_s`` on a live link). Link loss (cflib's ``connection_lost`` or
-``disconnected``, or the watchdog) records a :class:`~nanoflie.errors.LinkError`:
+``disconnected``, or the watchdog) records a :class:`~nanoflie.core.errors.LinkError`:
 :meth:`send_setpoint` raises it at once, :meth:`telemetry` after it has handed out what
 arrived before the loss.
 
@@ -38,13 +38,13 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.errors import LinkError
-from nanoflie.geometry.rotation import quat_from_rpy
+from nanoflie.core.config import bounded
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.errors import LinkError
+from nanoflie.core.geometry.rotation import quat_from_rpy
+from nanoflie.core.messages import Attitude, Baro, Battery, ImuSample, Setpoint
 from nanoflie.hardware._optional import require
 from nanoflie.hardware.clocksync import ClockEstimate, ClockSync, ClockSyncOptions
-from nanoflie.messages import Attitude, Baro, Battery, ImuSample, Setpoint
 
 logger = logging.getLogger(__name__)
 

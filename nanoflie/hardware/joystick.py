@@ -25,9 +25,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
+from nanoflie.core.messages import Setpoint
 from nanoflie.hardware._optional import require
-from nanoflie.messages import Setpoint
 
 Mode = Literal["failsafe", "manual", "altitude_hold", "autonomous"]
 BUTTONS = ("set_trim", "reset_trim", "next_waypoint", "prev_waypoint",
@@ -196,7 +196,7 @@ class PygameJoystick:
         pygame.joystick.init()
         count = pygame.joystick.get_count()
         if index >= count:
-            from nanoflie.errors import LinkError
+            from nanoflie.core.errors import LinkError
 
             raise LinkError(f"joystick {index} not found ({count} connected); plug it in or "
                             "pair it, then check `ls /dev/input/js*`")

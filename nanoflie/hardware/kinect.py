@@ -1,8 +1,8 @@
 """A Kinect v1 depth camera through libfreenect's Python binding (optional: ``freenect``).
 
-:class:`KinectSource` implements the :class:`~nanoflie.ports.DepthSource` port. A reader
+:class:`KinectSource` implements the :class:`~nanoflie.core.ports.DepthSource` port. A reader
 thread polls ``freenect.sync_get_depth`` in millimetres and converts each frame to
-:class:`~nanoflie.messages.DepthFrame` in float32 metres with NaN where the Kinect has no
+:class:`~nanoflie.core.messages.DepthFrame` in float32 metres with NaN where the Kinect has no
 depth (REP 118: 0 mm is invalid), stamped ``t_receive`` on the host clock and ``t_capture =
 t_receive - input_lag_s``.
 """
@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.errors import FrameError
+from nanoflie.core.config import bounded
+from nanoflie.core.errors import FrameError
+from nanoflie.core.messages import DepthFrame
 from nanoflie.hardware._optional import require
-from nanoflie.messages import DepthFrame
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Motion-capture pose sources for real flights: the simulator's UDP stream and Qualisys QTM.
 
-Both implement the :class:`~nanoflie.ports.PoseSource` port: :meth:`poses` returns the
-:class:`~nanoflie.messages.PoseEstimate` samples that arrived since the last call, stamped on
+Both implement the :class:`~nanoflie.core.ports.PoseSource` port: :meth:`poses` returns the
+:class:`~nanoflie.core.messages.PoseEstimate` samples that arrived since the last call, stamped on
 the host clock (``time.monotonic`` unless another clock is passed in).
 
 The UDP stream (``nanoflie serve`` sends it on port + 100)
@@ -38,12 +38,12 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.errors import LinkError
-from nanoflie.geometry.rotation import R_to_quat
+from nanoflie.core.config import bounded
+from nanoflie.core.errors import LinkError
+from nanoflie.core.geometry.rotation import R_to_quat
+from nanoflie.core.messages import PoseEstimate
 from nanoflie.hardware._optional import require
-from nanoflie.hardware.streams import PORT_OFFSETS
-from nanoflie.messages import PoseEstimate
+from nanoflie.wire.side_streams import PORT_OFFSETS
 
 logger = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""Sensor streams from hardware or ``nanoflie serve``, as :class:`~nanoflie.ports.SensorStream`.
+"""Sensor streams from hardware or ``nanoflie serve``, as :class:`~nanoflie.core.ports.SensorStream`.
 
 Each reader receives in a background thread (video and mocap: their adapter's), stamps what
 arrives on the host clock (``clock``, ``time.monotonic`` by default) and returns it from
@@ -16,10 +16,10 @@ never raised; a stalled stream just returns nothing; a lost connection is retrie
 ================  ===================================  ====================================
 class             source                               messages
 ================  ===================================  ====================================
-VideoFrameStream  URL or device, ``VideoCaptureSource``  :class:`~nanoflie.messages.CameraFrame`
-DepthNetStream    TCP, :mod:`nanoflie.hardware.streams`   :class:`~nanoflie.messages.DepthFrame`
-GroundBaroStream  UDP, :mod:`nanoflie.hardware.streams`   :class:`~nanoflie.messages.Baro`
-MocapPoseStream   UDP, ``UdpMocapSource``                 :class:`~nanoflie.messages.PoseEstimate`
+VideoFrameStream  URL or device, ``VideoCaptureSource``  :class:`~nanoflie.core.messages.CameraFrame`
+DepthNetStream    TCP, :mod:`nanoflie.wire.side_streams`   :class:`~nanoflie.core.messages.DepthFrame`
+GroundBaroStream  UDP, :mod:`nanoflie.wire.side_streams`   :class:`~nanoflie.core.messages.Baro`
+MocapPoseStream   UDP, ``UdpMocapSource``                 :class:`~nanoflie.core.messages.PoseEstimate`
 ================  ===================================  ====================================
 """
 
@@ -35,12 +35,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
+from nanoflie.core.messages import Baro, CameraFrame, DepthFrame, PoseEstimate
 from nanoflie.hardware.camera import VideoCaptureOptions, VideoCaptureSource
 from nanoflie.hardware.mocap import UdpMocapOptions, UdpMocapSource
-from nanoflie.hardware.streams import DepthFrameParser, decode_ground_baro
-from nanoflie.messages import Baro, CameraFrame, DepthFrame, PoseEstimate
 from nanoflie.sim.sensors.baro import altitude_asl_m
+from nanoflie.wire.side_streams import DepthFrameParser, decode_ground_baro
 
 logger = logging.getLogger(__name__)
 
@@ -183,7 +183,7 @@ class VideoFrameStream(_PolledStream):
     :class:`~nanoflie.hardware.camera.VideoCaptureSource` stamps it. ``seq`` is the camera's
     frame number (:class:`FrameCounter`: frames lost before the host are counted, in
     ``counts["missed"]``), which the SLAM's timestamp filter needs. Raises
-    :class:`~nanoflie.errors.FrameError` when the source cannot be opened at all.
+    :class:`~nanoflie.core.errors.FrameError` when the source cannot be opened at all.
     """
 
     name = "camera"
@@ -223,7 +223,7 @@ class VideoFrameStream(_PolledStream):
 
 
 class DepthNetStream(_PolledStream):
-    """Depth frames over TCP in the ``NFDP`` framing (:mod:`nanoflie.hardware.streams`)."""
+    """Depth frames over TCP in the ``NFDP`` framing (:mod:`nanoflie.wire.side_streams`)."""
 
     name = "kinect"
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from dm_control import mjcf
 
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.models.rooms import build_room, room_spec
 from nanoflie.models.specs import vehicle_spec
 from nanoflie.models.vehicle import build_vehicle

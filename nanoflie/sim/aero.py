@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.jit import array_property, njit
+from nanoflie.core.config import bounded
+from nanoflie.core.jit import array_property, njit
 
 
 @dataclass(frozen=True)

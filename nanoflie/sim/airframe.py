@@ -18,10 +18,10 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.messages import Battery as BatteryMsg
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.messages import Battery as BatteryMsg
+from nanoflie.core.rng import RandomStreams
 from nanoflie.models.specs import MOTOR_SPIN
-from nanoflie.rng import RandomStreams
 from nanoflie.sim.aero import Disturbance, ground_effect_gain
 from nanoflie.sim.onboard_tick import V_PWM, V_RATIO, V_SCALE, V_VBAT, new_shared_state
 from nanoflie.sim.power import Battery, resolve_motors

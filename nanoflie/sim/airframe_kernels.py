@@ -1,6 +1,6 @@
 """Compiled kernels of the airframe's 100 Hz tick and the commander, on arrays.
 
-The arithmetic of the commander (:mod:`nanoflie.sim.firmware.commander`), the battery
+The arithmetic of the commander (:mod:`nanoflie.firmware.commander`), the battery
 (:mod:`nanoflie.sim.power`), the ground effect and drag (:mod:`nanoflie.sim.aero`,
 :mod:`nanoflie.sim.airframe`) and the contact gate (:mod:`nanoflie.sim.world`), written once more
 operation for operation on float64 rows, so that a compiled loop gives the Python objects' bits.
@@ -24,8 +24,8 @@ import math
 
 import numpy as np
 
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.jit import njit
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.jit import njit
 from nanoflie.sim.onboard_tick import (
     V_CMD,
     V_PWM,
@@ -153,7 +153,7 @@ def ground_effect_kernel(height_m: float, opt: np.ndarray) -> float:
 
 @njit
 def receive_kernel(c, t, roll, pitch_user, yawrate, thrust) -> None:
-    """:meth:`Commander.receive <nanoflie.sim.firmware.commander.Commander.receive>`."""
+    """:meth:`Commander.receive <nanoflie.firmware.commander.Commander.receive>`."""
     pitch_wire = -pitch_user
     for x in (roll, pitch_wire, yawrate):
         if not (x == x and abs(x) != math.inf):

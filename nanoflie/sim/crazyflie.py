@@ -1,6 +1,6 @@
 """A simulated Crazyflie: the airframe, the onboard firmware and the radio, stepped together.
 
-:class:`SimCrazyflie` implements the :class:`~nanoflie.ports.Vehicle` port. It composes
+:class:`SimCrazyflie` implements the :class:`~nanoflie.core.ports.Vehicle` port. It composes
 
 - the :class:`~nanoflie.sim.airframe.Airframe`: the MuJoCo body, the motors (a first-order
   lag, scaled by the battery voltage, the ground effect and a per-motor imbalance), the
@@ -12,7 +12,7 @@
   the commander, and telemetry comes back at the configured rates.
 
 The 500 Hz tick runs as one compiled kernel (:func:`~nanoflie.sim.onboard_tick.onboard_tick`,
-through ``nanoflie.jit``) built from the same kernels the Python objects call, so it stays far
+through ``nanoflie.core.jit``) built from the same kernels the Python objects call, so it stays far
 above real time (``nanoflie bench physics``).
 """
 
@@ -26,15 +26,15 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from nanoflie.messages import Baro, MotorOutput, Setpoint
-from nanoflie.rng import RandomStreams
+from nanoflie.core.messages import Baro, MotorOutput, Setpoint
+from nanoflie.core.rng import RandomStreams
+from nanoflie.firmware.cf2.stack import Cf2Stack
+from nanoflie.firmware.commander import CommanderOptions
+from nanoflie.firmware.mahony import GyroBiasOptions
+from nanoflie.firmware.stabilizer import get_profile
 from nanoflie.sim.aero import AeroOptions, DisturbanceOptions
 from nanoflie.sim.airframe import YAW_SIGN, Airframe, TruthState
 from nanoflie.sim.fast_step import FastStepper
-from nanoflie.sim.firmware.cf2.stack import Cf2Stack
-from nanoflie.sim.firmware.commander import CommanderOptions
-from nanoflie.sim.firmware.mahony import GyroBiasOptions
-from nanoflie.sim.firmware.stabilizer import get_profile
 from nanoflie.sim.link import LinkOptions
 from nanoflie.sim.mocap import MocapOptions
 from nanoflie.sim.onboard import COMMAND_MODES, CommandMode, OnboardFirmware

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 AIR_DENSITY_KG_M3 = 1.204  # dry air at 20 C and 1013.25 hPa (ISA-like, as the barometer)
 ROUND_JET_SPREAD = 0.094  # d r_1/2 / dz of a round jet (Hussein, Capp and George 1994; Pope)

@@ -21,8 +21,8 @@ constants.
 
 from __future__ import annotations
 
-from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
-from nanoflie.jit import njit
+from nanoflie.core.constants import DEG_PER_RAD, GRAVITY_M_S2
+from nanoflie.core.jit import njit
 from nanoflie.sim import airframe_kernels as ak
 from nanoflie.sim.aero import disturbance_ahead
 from nanoflie.sim.airframe_kernels import (

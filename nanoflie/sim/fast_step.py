@@ -48,9 +48,9 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from nanoflie.jit import direct_entry
-from nanoflie.messages import Attitude, ImuSample
-from nanoflie.messages import Battery as BatteryMsg
+from nanoflie.core.jit import direct_entry
+from nanoflie.core.messages import Attitude, ImuSample
+from nanoflie.core.messages import Battery as BatteryMsg
 from nanoflie.sim import airframe_kernels as ak
 from nanoflie.sim.airframe_kernels import H_FLAGS
 from nanoflie.sim.fast_kernels import (

@@ -33,7 +33,7 @@ import math
 import mujoco
 import numpy as np
 
-from nanoflie.jit import njit
+from nanoflie.core.jit import njit
 
 P_MASS, P_I, P_G, P_DT, P_TAU, P_CLO, P_CHI, P_GEAR, P_SITE = 0, 1, 4, 7, 8, 12, 16, 20, 44
 P_SIZE = 56

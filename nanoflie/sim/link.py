@@ -12,7 +12,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 T = TypeVar("T")
 

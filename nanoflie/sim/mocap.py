@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.messages import PoseEstimate
+from nanoflie.core.config import bounded
+from nanoflie.core.messages import PoseEstimate
 
 
 @dataclass(frozen=True)

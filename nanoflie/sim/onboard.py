@@ -25,17 +25,17 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
-from nanoflie.messages import Attitude, ImuSample
-from nanoflie.rng import RandomStreams
-from nanoflie.sim.firmware.commander import Commander, CommanderOptions
-from nanoflie.sim.firmware.mahony import (
+from nanoflie.core.constants import DEG_PER_RAD, GRAVITY_M_S2
+from nanoflie.core.messages import Attitude, ImuSample
+from nanoflie.core.rng import RandomStreams
+from nanoflie.firmware.commander import Commander, CommanderOptions
+from nanoflie.firmware.mahony import (
     GyroBiasCalibrator,
     GyroBiasOptions,
     MahonyFilter,
     MahonyOptions,
 )
-from nanoflie.sim.firmware.stabilizer import AttitudeRateController, FirmwareProfile
+from nanoflie.firmware.stabilizer import AttitudeRateController, FirmwareProfile
 from nanoflie.sim.onboard_tick import (
     INV_G,
     TICK_ATTITUDE,

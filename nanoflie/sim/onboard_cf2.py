@@ -3,7 +3,7 @@
 :class:`Cf2OnboardFirmware` keeps what :class:`~nanoflie.sim.onboard.OnboardFirmware` does
 on the sensor side (the IMU sampling and its noise, the start-up gyro-bias calibration) and,
 in the ``attitude`` command mode, hands every calibrated 500 Hz sample to the
-:class:`~nanoflie.sim.firmware.cf2.stack.Cf2Stack` (estimator, commanders, supervisor,
+:class:`~nanoflie.firmware.cf2.stack.Cf2Stack` (estimator, commanders, supervisor,
 ``controllerPid``, power distribution); the stack's four PWMs go to the motors through the
 same thrust curve. The commander's RPYT packets go into the stack's RPYT decoder. The
 ``rates`` and ``motors`` command modes (the gym environments' action levels) stay on the
@@ -24,13 +24,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nanoflie.messages import Attitude
-from nanoflie.rng import RandomStreams
-from nanoflie.sim.firmware.cf2.baro_driver import SENSORS_READ_BARO_HZ, scale_baro
-from nanoflie.sim.firmware.cf2.stack import Cf2Stack
-from nanoflie.sim.firmware.commander import Commander, CommanderOptions
-from nanoflie.sim.firmware.mahony import GyroBiasOptions
-from nanoflie.sim.firmware.stabilizer import FirmwareProfile
+from nanoflie.core.messages import Attitude
+from nanoflie.core.rng import RandomStreams
+from nanoflie.firmware.cf2.baro_driver import SENSORS_READ_BARO_HZ, scale_baro
+from nanoflie.firmware.cf2.stack import Cf2Stack
+from nanoflie.firmware.commander import Commander, CommanderOptions
+from nanoflie.firmware.mahony import GyroBiasOptions
+from nanoflie.firmware.stabilizer import FirmwareProfile
 from nanoflie.sim.mocap import MocapOptions, MocapSource
 from nanoflie.sim.onboard import OnboardFirmware
 from nanoflie.sim.onboard_tick import V_EULER, V_THRUST, V_VBAT
@@ -140,7 +140,7 @@ class MocapBridge:
     """The vehicle's own motion capture streamed to its Kalman estimator as external
     positions (``locSrv`` port 6, channel 0), as crazyswarm's mocap bridge does: samples at
     the mocap's rate, noise and lag (:class:`~nanoflie.sim.mocap.MocapSource`), each one
-    queued through :meth:`Cf2Stack.extpos <nanoflie.sim.firmware.cf2.stack.Cf2Stack.extpos>`
+    queued through :meth:`Cf2Stack.extpos <nanoflie.firmware.cf2.stack.Cf2Stack.extpos>`
     when it arrives. ``vehicle`` is the :class:`~nanoflie.sim.crazyflie.SimCrazyflie`."""
 
     def __init__(self, options: MocapOptions, rng: np.random.Generator, vehicle):

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from nanoflie.constants import DEG_PER_RAD, GRAVITY_M_S2
-from nanoflie.jit import njit
-from nanoflie.sim.firmware.mahony import mahony_euler, mahony_kernel
-from nanoflie.sim.firmware.mixer import mix_kernel
-from nanoflie.sim.firmware.stabilizer import (
+from nanoflie.core.constants import DEG_PER_RAD, GRAVITY_M_S2
+from nanoflie.core.jit import njit
+from nanoflie.firmware.mahony import mahony_euler, mahony_kernel
+from nanoflie.firmware.mixer import mix_kernel
+from nanoflie.firmware.stabilizer import (
     MODE_ON_ERROR,
     MODE_SHIFT,
     MODE_VBAT_COMP,

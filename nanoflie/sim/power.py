@@ -28,7 +28,7 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 from nanoflie.models.specs import YAW_TORQUE_PER_THRUST_M
 
 PWM_FULL = 65535.0

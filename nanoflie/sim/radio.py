@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.messages import Setpoint
-from nanoflie.rng import RandomStreams
+from nanoflie.core.config import bounded
+from nanoflie.core.messages import Setpoint
+from nanoflie.core.rng import RandomStreams
 from nanoflie.sim.link import DelayLine, LinkOptions
 
 #: Payload bytes of one telemetry message of each kind (a 4-byte timestamp and the values).

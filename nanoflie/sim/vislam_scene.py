@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from nanoflie.messages import Attitude, CameraFrame
+from nanoflie.core.messages import Attitude, CameraFrame
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Rerun logging of a flight, as a :class:`~nanoflie.sources.FlightObserver`.
+"""Rerun logging of a flight, as a :class:`~nanoflie.pose_sources.FlightObserver`.
 
 The timeline is ``sim_time`` (seconds of simulated time, or flight time in the loop with
 hardware). The entity tree is stable, so that blueprints and scripts can rely on it:
@@ -51,9 +51,9 @@ from typing import Any
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.messages import Baro, ControllerTerms, PoseEstimate, Setpoint
-from nanoflie.sources import FlightContext, FlightObserver
+from nanoflie.core.config import bounded
+from nanoflie.core.messages import Baro, ControllerTerms, PoseEstimate, Setpoint
+from nanoflie.pose_sources import FlightContext, FlightObserver
 
 logger = logging.getLogger(__name__)
 
@@ -221,7 +221,7 @@ class RerunObserver(FlightObserver):
         cam = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_CAMERA, KINECT_CAMERA)
         if cam < 0:
             return
-        from nanoflie.geometry.kinect_intrinsics import KinectIntrinsics
+        from nanoflie.core.geometry.kinect_intrinsics import KinectIntrinsics
 
         mujoco.mj_forward(world.model, world.data)
         k = KinectIntrinsics()

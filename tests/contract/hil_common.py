@@ -27,10 +27,10 @@ def free_base_port(
 ) -> int:
     """A CRTP port p with p .. p + count - 1 and their ``streams`` ports free on loopback.
 
-    The side-stream ports follow :data:`nanoflie.hardware.streams.PORT_OFFSETS`; each port is
+    The side-stream ports follow :data:`nanoflie.wire.side_streams.PORT_OFFSETS`; each port is
     tried with every socket type in ``kinds`` (UDP only, unless a stream is TCP).
     """
-    from nanoflie.hardware.streams import PORT_OFFSETS
+    from nanoflie.wire.side_streams import PORT_OFFSETS
 
     offsets = (0, *(PORT_OFFSETS[name] for name in streams))
     rng = np.random.default_rng(os.getpid() + 31 * count + len(streams))
@@ -67,7 +67,7 @@ def served(sc, port: int | None = None):
 
     ``server.stop_event`` stops its loop early (a peer that goes away without a word).
     """
-    from nanoflie.serve import SimServer
+    from nanoflie.serve.server import SimServer
 
     srv = SimServer(sc, port=free_port_triple() if port is None else port).start()
     stop = threading.Event()

@@ -21,7 +21,7 @@ NAMES = json.loads((Path(__file__).parent.parent / "data" / "cfclient_names.json
 
 def served_names(scenario: str) -> tuple[set[tuple[str, str]], object]:
     from nanoflie.scenario import load_scenario
-    from nanoflie.serve import SimServer
+    from nanoflie.serve.server import SimServer
 
     srv = SimServer(load_scenario(scenario), port=0)  # built, not started: no sockets
     svc = srv.peer.service
@@ -40,7 +40,7 @@ def test_the_list_is_sourced():
 
 
 def test_cf2_serves_every_name_cfclient_requests():
-    from nanoflie.sim.crtp.cf2_bridge import find_stack
+    from nanoflie.crtp.cf2_bridge import find_stack
 
     served, srv = served_names("serve_cf2")
     if find_stack(srv.vehicle) is None:

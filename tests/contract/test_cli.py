@@ -6,12 +6,12 @@ import sys
 
 import pytest
 
-from nanoflie.cli import main
+from nanoflie.commands.cli import main
 
 
 def run_cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", "nanoflie.cli", *args], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "nanoflie.commands.cli", *args], capture_output=True, text=True, timeout=300
     )
 
 
@@ -98,7 +98,7 @@ def test_fly_writes_outputs_and_is_deterministic(tmp_path):
     assert other["hover"]["rmse_cm"] != outs[0]["hover"]["rmse_cm"]
 
 
-@pytest.mark.parametrize("cmd", sorted(__import__("nanoflie.cli").cli.COMMAND_MODULES))
+@pytest.mark.parametrize("cmd", sorted(__import__("nanoflie.commands.cli").cli.COMMAND_MODULES))
 def test_every_subcommand_answers_help(cmd, capsys):
     """Each subcommand module loads and documents itself (or says it is not available)."""
     with pytest.raises(SystemExit) as exc:

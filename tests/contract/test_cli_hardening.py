@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.config import short_repr, staged_dir
-from nanoflie.errors import ScenarioError
+from nanoflie.commands.cli import main
+from nanoflie.core.config import short_repr, staged_dir
+from nanoflie.core.errors import ScenarioError
 from nanoflie.scenario import load_scenario
 
 MISSION = "mission: {segments: [{goal: [0, 0, 1], duration_s: 1}]}\n"

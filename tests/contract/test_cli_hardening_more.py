@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.errors import ScenarioError
-from nanoflie.sweep import load_sweep
+from nanoflie.commands.cli import main
+from nanoflie.core.errors import ScenarioError
+from nanoflie.sweep.runner import load_sweep
 
 SWEEP = "scenario: hover_mocap\naxes: {pose_source.mocap.lag_s: [0.0]}\nseeds: [0]\nduration_s: 1\n"
 

@@ -20,8 +20,8 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
 from cflib.crtp.udpdriver import UdpDriver  # noqa: E402
 from hil_common import within  # noqa: E402
 
-from nanoflie.sim.crtp.bridge import FakeFirmware, RecordedSetpoint  # noqa: E402
-from nanoflie.sim.crtp.peer import CrtpPeer  # noqa: E402
+from nanoflie.crtp.bridge import FakeFirmware, RecordedSetpoint  # noqa: E402
+from nanoflie.crtp.peer import CrtpPeer  # noqa: E402
 
 cflib_crtp.init_drivers()
 

@@ -17,9 +17,9 @@ import time
 import pytest
 from hil_common import within  # noqa: E402
 
-from nanoflie.sim.crtp.bridge import FakeFirmware
-from nanoflie.sim.crtp.peer import CrtpPeer
-from nanoflie.sim.crtp.throttle import LinkOptions, LinkShaper
+from nanoflie.crtp.bridge import FakeFirmware
+from nanoflie.crtp.peer import CrtpPeer
+from nanoflie.crtp.throttle import LinkOptions, LinkShaper
 
 TOC_INFO = b"\x5c\x03"  # log TOC info V2: a 9-byte reply each
 ECHO_FLOOD = b"\xfc" + bytes(range(29))  # a full-size echo: a 30-byte reply each

@@ -31,9 +31,9 @@ cflib_crtp.init_drivers()
 
 SERVER = r"""
 import json, sys
-from nanoflie.sim.crtp.bridge import FakeFirmware
-from nanoflie.sim.crtp.peer import CrtpPeer, PeerOptions
-from nanoflie.sim.crtp.throttle import LinkOptions
+from nanoflie.crtp.bridge import FakeFirmware
+from nanoflie.crtp.peer import CrtpPeer, PeerOptions
+from nanoflie.crtp.throttle import LinkOptions
 fw = FakeFirmware.with_standard_names(read_only=frozenset({"stabilizer.controller"}))
 peer = CrtpPeer(fw, port=0, options=PeerOptions(link=LinkOptions(mode="off"))).start()
 print(peer.port, flush=True)

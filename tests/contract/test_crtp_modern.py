@@ -17,11 +17,11 @@ import time
 import numpy as np
 import pytest
 
-from nanoflie.sim.crtp.bridge import FakeCf2, FakeFirmware
-from nanoflie.sim.crtp.generic import quat_decompress
-from nanoflie.sim.crtp.packets import Packet, parse_packet
-from nanoflie.sim.crtp.service import CrtpService
-from nanoflie.sim.firmware.cf2.types import StabMode
+from nanoflie.crtp.bridge import FakeCf2, FakeFirmware
+from nanoflie.crtp.generic import quat_decompress
+from nanoflie.crtp.packets import Packet, parse_packet
+from nanoflie.crtp.service import CrtpService
+from nanoflie.firmware.cf2.types import StabMode
 
 ADDR = ("127.0.0.1", 40001)
 ABS, VEL, OFF = StabMode.ABS, StabMode.VELOCITY, StabMode.DISABLE
@@ -235,7 +235,7 @@ def test_group_masks_follow_the_param():
 
 
 def test_platform_version_commands_answer_as_the_current_firmware():
-    from nanoflie.sim.crtp.service import ServiceConfig
+    from nanoflie.crtp.service import ServiceConfig
 
     fw, cf2, svc = make()
     (r,) = ask(svc, 13, 1, b"\x00")
@@ -355,7 +355,7 @@ def test_cflib_api_reaches_the_firmware(tmp_path):
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
     from hil_common import within
 
-    from nanoflie.sim.crtp.peer import CrtpPeer
+    from nanoflie.crtp.peer import CrtpPeer
 
     cflib_crtp.init_drivers()
     fw, cf2, _ = make()

@@ -66,8 +66,8 @@ class Flight:
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
+    from nanoflie.crtp.cf2_bridge import find_stack
     from nanoflie.scenario import load_scenario
-    from nanoflie.sim.crtp.cf2_bridge import find_stack
 
     sc = load_scenario("serve_cf2")
     with served(sc) as srv:

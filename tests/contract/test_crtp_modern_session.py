@@ -15,10 +15,10 @@ import time
 
 import pytest
 
-from nanoflie.sim.crtp.bridge import FakeCf2, FakeFirmware
-from nanoflie.sim.crtp.packets import Packet, parse_packet
-from nanoflie.sim.crtp.peer import CrtpPeer
-from nanoflie.sim.crtp.service import CrtpService
+from nanoflie.crtp.bridge import FakeCf2, FakeFirmware
+from nanoflie.crtp.packets import Packet, parse_packet
+from nanoflie.crtp.peer import CrtpPeer
+from nanoflie.crtp.service import CrtpService
 
 A, B = ("127.0.0.1", 40001), ("127.0.0.1", 40002)
 
@@ -102,7 +102,7 @@ def test_without_a_handshake_everyone_is_served(service):
 
 def test_unserved_ports_warn_once_each(caplog):
     fw = FakeFirmware.with_standard_names()  # the thesis-era firmware: no port 6 or 8
-    with caplog.at_level(logging.WARNING, "nanoflie.sim.crtp.peer"), \
+    with caplog.at_level(logging.WARNING, "nanoflie.crtp.peer"), \
             CrtpPeer(fw, port=0) as peer, \
             socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         for datagram in [b"\x1c\x01", b"\x1c\x02", b"\xec", b"\x8c\x07", b"\x8c\x03", b"\xfc"]:
@@ -128,7 +128,7 @@ def test_cflib_second_client_takes_over(tmp_path, caplog):
     fw.cf2 = FakeCf2()
     first_text: list[str] = []
     samples: list[float] = []
-    with caplog.at_level(logging.WARNING, "nanoflie.sim.crtp.peer"), \
+    with caplog.at_level(logging.WARNING, "nanoflie.crtp.peer"), \
             CrtpPeer(fw, port=0) as peer:
         cf1 = Crazyflie(rw_cache=str(tmp_path))
         cf1.console.receivedChar.add_callback(first_text.append)

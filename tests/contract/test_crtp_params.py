@@ -17,10 +17,10 @@ import time
 import pytest
 from hil_common import within  # noqa: E402
 
-from nanoflie.sim.crtp.bridge import FakeFirmware
-from nanoflie.sim.crtp.packets import build_packet, parse_packet
-from nanoflie.sim.crtp.service import ERANGE, CrtpService
-from nanoflie.sim.crtp.sim_bridge import GAIN_RANGE
+from nanoflie.crtp.bridge import FakeFirmware
+from nanoflie.crtp.packets import build_packet, parse_packet
+from nanoflie.crtp.service import ERANGE, CrtpService
+from nanoflie.serve.sim_bridge import GAIN_RANGE
 
 ADDR = ("127.0.0.1", 1)
 EINVAL = 22
@@ -89,7 +89,7 @@ def test_cflib_write_of_nan_inf_and_1e38_leaves_the_gain(tmp_path):
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
     from nanoflie.scenario import load_scenario
-    from nanoflie.serve import SimServer
+    from nanoflie.serve.server import SimServer
 
     if not cflib_crtp.CLASSES:
         cflib_crtp.init_drivers()

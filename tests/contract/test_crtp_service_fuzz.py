@@ -27,10 +27,10 @@ import struct
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from nanoflie.sim.crtp.bridge import FakeFirmware, standard_param_names
-from nanoflie.sim.crtp.packets import MAX_PAYLOAD, Port, make_header, parse_packet
-from nanoflie.sim.crtp.service import CrtpService
-from nanoflie.sim.crtp.toc import LOG_MAX_BLOCKS, LOG_MAX_OPS
+from nanoflie.crtp.bridge import FakeFirmware, standard_param_names
+from nanoflie.crtp.packets import MAX_PAYLOAD, Port, make_header, parse_packet
+from nanoflie.crtp.service import CrtpService
+from nanoflie.crtp.toc import LOG_MAX_BLOCKS, LOG_MAX_OPS
 
 EXAMPLES = int(os.environ.get("NANOFLIE_FUZZ_EXAMPLES", "40"))
 FUZZ = settings(

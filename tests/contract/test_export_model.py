@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.commands.cli import main
+from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.models.specs import MOTOR_SPIN, vehicle_spec
 from nanoflie.sim.power import MotorOptions, motor_thrust_n, pwm_for_thrust, resolve_motors
 

@@ -1,6 +1,6 @@
 """Property-based fuzzing of the input boundaries (issue "Hardening"): the scenario loader, the
 camera YAML reader, the dataset reader and the report's summary reader. Whatever the input, each
-either loads it or raises :class:`~nanoflie.errors.NanoflieError` (a ScenarioError naming the
+either loads it or raises :class:`~nanoflie.core.errors.NanoflieError` (a ScenarioError naming the
 file), never another exception, and its message stays short."""
 
 from __future__ import annotations
@@ -16,11 +16,12 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from nanoflie.config import to_dict
-from nanoflie.dataset import load_euroc
-from nanoflie.errors import NanoflieError
-from nanoflie.geometry.camera_yaml import load_camera_calibration
-from nanoflie.report import _read_summary, sweep_section
+from nanoflie.analysis.dataset import load_euroc
+from nanoflie.core.config import to_dict
+from nanoflie.core.errors import NanoflieError
+from nanoflie.core.geometry.camera_yaml import load_camera_calibration
+from nanoflie.report.folders import read_summary as _read_summary
+from nanoflie.report.page import sweep_section
 from nanoflie.scenario import load_scenario
 
 EXAMPLES = int(os.environ.get("NANOFLIE_FUZZ_EXAMPLES", "40"))  # more for a longer hunt
@@ -423,6 +424,6 @@ def test_summary_reader_then_figure(summary: dict, tmp_path: Path) -> None:
 
 
 def _folder(path: Path, summary: dict):
-    from nanoflie.report import SweepFolder
+    from nanoflie.report.folders import SweepFolder
 
     return SweepFolder(path, summary)

@@ -26,8 +26,8 @@ from hil_common import (  # noqa: E402
     client_env,
 )
 
-from nanoflie.errors import ScenarioError  # noqa: E402
-from nanoflie.hil import HilOptions, stream_addresses  # noqa: E402
+from nanoflie.core.errors import ScenarioError  # noqa: E402
+from nanoflie.flight.hil import HilOptions, stream_addresses  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
 
 
@@ -61,7 +61,7 @@ def test_cli_hover_through_cflib_and_its_latency(server, home, tmp_path, record_
     cmd = [
         sys.executable,
         "-m",
-        "nanoflie.cli",
+        "nanoflie.commands.cli",
         "fly",
         "hover_mocap",
         "--vehicle",

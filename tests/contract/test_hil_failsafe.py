@@ -2,7 +2,7 @@
 
 A served hover_mocap (:class:`SimServer`, what ``nanoflie serve`` runs) blanks its mocap
 stream for 1 s of its own clock while the vehicle hovers, flown through cflib by the one flight
-loop (:func:`~nanoflie.hil.fly_vehicle`). The served truth stream goes on, so the log shows what
+loop (:func:`~nanoflie.flight.hil.fly_vehicle`). The served truth stream goes on, so the log shows what
 the vehicle did: the host levelled it at the mean thrust, held, and took control back on the
 first pose, as :mod:`tests.integration.test_failsafe` shows in simulation.
 """
@@ -16,9 +16,9 @@ pytest.importorskip("cflib.crtp")
 
 from hil_common import served  # noqa: E402
 
+from nanoflie.flight.hil import HilOptions, fly_vehicle  # noqa: E402
+from nanoflie.flight.outputs import compute_metrics  # noqa: E402
 from nanoflie.hardware.crazyflie import CflibOptions  # noqa: E402
-from nanoflie.hil import HilOptions, fly_vehicle  # noqa: E402
-from nanoflie.outputs import compute_metrics  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
 
 HOVER = [

@@ -4,7 +4,7 @@ A :class:`SimServer` (what ``nanoflie serve`` runs) steps hover_mocap in a threa
 process on the standard ports (CRTP p, mocap p + 100, truth p + 200).
 - A client killed mid-flight (SIGKILL, no goodbye) leaves the served vehicle to the firmware's
   watchdog: level at 0.5 s, motors off at 2 s after the last setpoint.
-- No peer, or no pose stream: :func:`~nanoflie.hil.fly_vehicle` says which, promptly.
+- No peer, or no pose stream: :func:`~nanoflie.flight.hil.fly_vehicle` says which, promptly.
 - The peer going away mid-flight ends the flight with a LinkError instead of a hang.
 """
 
@@ -24,11 +24,11 @@ from hil_common import (  # noqa: E402
     free_port_triple,
 )
 
-from nanoflie.errors import LinkError  # noqa: E402
+from nanoflie.core.errors import LinkError  # noqa: E402
+from nanoflie.flight.hil import HilOptions, fly_vehicle  # noqa: E402
 from nanoflie.hardware.crazyflie import CflibOptions  # noqa: E402
-from nanoflie.hardware.streams import PORT_OFFSETS  # noqa: E402
-from nanoflie.hil import HilOptions, fly_vehicle  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
+from nanoflie.wire.side_streams import PORT_OFFSETS  # noqa: E402
 
 
 def test_killed_client_leaves_the_vehicle_to_the_watchdog(server, home, tmp_path, record_property):
@@ -36,7 +36,7 @@ def test_killed_client_leaves_the_vehicle_to_the_watchdog(server, home, tmp_path
     cmd = [
         sys.executable,
         "-m",
-        "nanoflie.cli",
+        "nanoflie.commands.cli",
         "fly",
         "hover_mocap",
         "--vehicle",

@@ -25,9 +25,9 @@ pytest.importorskip("cflib.crtp")
 
 from hil_common import client_env, free_base_port  # noqa: E402
 
-from nanoflie.hardware.streams import PORT_OFFSETS  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
-from nanoflie.serve import SimServer  # noqa: E402
+from nanoflie.serve.server import SimServer  # noqa: E402
+from nanoflie.wire.side_streams import PORT_OFFSETS  # noqa: E402
 
 # The SLAM's first keyframe at 1.4 s and its second 5 s later (after the lift has settled):
 # it flies from about 7 s, so the hover starts at 8 s and lasts 6 s.
@@ -57,7 +57,7 @@ def served_flight(scenario: str, overrides: list[str], tmp_path) -> dict:
     cmd = [
         sys.executable,
         "-m",
-        "nanoflie.cli",
+        "nanoflie.commands.cli",
         "fly",
         scenario,
         "--vehicle",

@@ -1,18 +1,23 @@
-"""The package graph: layers import only downward, and the three middle packages not each other.
+"""The package graph: layers import only downward, and siblings of one rank not each other.
 
 From the bottom up (docs/design.md, "Layers"):
 
-0. base: messages, ports, config, errors, constants, the jit shim, the PID kernel, rotation and
-   camera geometry, trajectories;
-1. models: the MJCF vehicles and rooms;
-2. ``sim`` (the world, the vehicle and its onboard firmware, the sensors), ``estimation``
-   (off-board estimators) and ``control`` (off-board controllers), none importing another;
-3. wiring: the scenario, the pose sources that join sensors to estimators, metrics, datasets;
-4. ``hardware``: the adapters for a real vehicle, camera, Kinect and motion capture;
-5. applications: the flight loop, the CLI, serve, sweep, report, regress, the envs, viz.
+0. ``core``: messages, ports, errors, constants, options loading, random streams, the jit shim,
+   rotation and camera geometry;
+1. ``firmware`` (the Crazyflie's own code, no simulator in it) and ``models`` (MJCF);
+2. ``sim`` (the world, the vehicle running the firmware, the sensors), ``estimation``,
+   ``control``, ``crtp`` (the CRTP peer), ``wire`` (side-stream formats) and ``analysis``
+   (metrics, trajectories, datasets, figures);
+3. ``scenario`` (the schema of a scenario file) and ``hardware`` (real vehicle, camera, Kinect
+   and motion capture);
+4. ``pose_sources``: the glue that joins a sensor stream, simulated or real, to an estimator;
+5. ``flight``: the one loop, the mission, the assembler, flight in simulation and on hardware;
+6. the applications built on a flight: ``envs``, ``serve``, ``sweep``, ``viz``;
+7. ``report``;
+8. ``commands`` (one module per ``nanoflie X``) and the package root.
 
 The graph comes from grimp (the engine of import-linter), so it sees every import a tool sees,
-lazy ones inside functions included.
+lazy ones inside functions and ``TYPE_CHECKING`` ones included; the package graph has no circle.
 """
 
 from __future__ import annotations
@@ -23,44 +28,42 @@ import pytest
 
 grimp = pytest.importorskip("grimp")
 
-BASE = (
-    "nanoflie.messages",
-    "nanoflie.ports",
-    "nanoflie.config",
-    "nanoflie.errors",
-    "nanoflie.constants",
-    "nanoflie.jit",
-    "nanoflie.pid",
-    "nanoflie.rng",
-    "nanoflie.geometry",
-    "nanoflie.trajectory",
-)
-WIRING = (
-    "nanoflie.scenario",
-    "nanoflie.sources",
-    "nanoflie.metrics",
-    "nanoflie.dataset",
-    "nanoflie.assemble",
-)
-
-# (rank, name): a module may import modules of a lower rank, and of its own layer only.
-LAYERS: list[tuple[int, str, tuple[str, ...]]] = [
-    (0, "base", BASE),
-    (1, "models", ("nanoflie.models",)),
-    (2, "sim", ("nanoflie.sim",)),
-    (2, "estimation", ("nanoflie.estimation",)),
-    (2, "control", ("nanoflie.control",)),
-    (3, "wiring", WIRING),
-    (4, "hardware", ("nanoflie.hardware",)),
-]
-APPS = (5, "apps")
+# (rank, name): a module may import modules of a lower rank, and of its own package only.
+RANKS: dict[str, int] = {
+    "core": 0,
+    "firmware": 1,
+    "models": 1,
+    "sim": 2,
+    "estimation": 2,
+    "control": 2,
+    "crtp": 2,
+    "wire": 2,
+    "analysis": 2,
+    "scenario": 3,
+    "hardware": 3,
+    "pose_sources": 4,
+    "flight": 5,
+    "envs": 6,
+    "serve": 6,
+    "sweep": 6,
+    "viz": 6,
+    "report": 7,
+    "commands": 8,
+}
+ROOT = (8, "nanoflie")
+DATA_PACKAGES = ("scenarios",)  # YAML and JSON only: no code to rank
 
 
 def layer_of(module: str) -> tuple[int, str]:
-    for rank, name, prefixes in LAYERS:
-        if any(module == p or module.startswith(p + ".") for p in prefixes):
-            return rank, name
-    return APPS
+    parts = module.split(".")
+    if len(parts) == 1:
+        return ROOT
+    name = parts[1]
+    if name in DATA_PACKAGES:
+        return 0, name
+    if name not in RANKS:
+        raise AssertionError(f"{module}: package {name!r} has no rank in the layer contract")
+    return RANKS[name], name
 
 
 def forbidden_imports(graph) -> list[str]:
@@ -105,9 +108,9 @@ def test_the_contract_catches_a_violation(graph):
     graph = copy.deepcopy(graph)
     graph.add_import(
         importer="nanoflie.sim.world",
-        imported="nanoflie.flight",
+        imported="nanoflie.flight.sim",
         line_number=1,
-        line_contents="from nanoflie.flight import fly",
+        line_contents="from nanoflie.flight.sim import fly",
     )
     graph.add_import(
         importer="nanoflie.control.position",
@@ -115,6 +118,46 @@ def test_the_contract_catches_a_violation(graph):
         line_number=2,
         line_contents="import nanoflie.sim.world",
     )
+    graph.add_import(
+        importer="nanoflie.firmware.pid",
+        imported="nanoflie.sim.world",
+        line_number=3,
+        line_contents="import nanoflie.sim.world",
+    )
     bad = forbidden_imports(graph)
-    assert any(b.startswith("nanoflie.sim.world (sim) imports nanoflie.flight (apps)") for b in bad)
+    assert any(b.startswith("nanoflie.sim.world (sim) imports nanoflie.flight.sim (flight)") for b in bad)
     assert any("nanoflie.control.position (control) imports nanoflie.sim.world" in b for b in bad)
+    assert any("nanoflie.firmware.pid (firmware) imports nanoflie.sim.world" in b for b in bad)
+    assert package_circles(graph)
+
+
+def package_circles(graph) -> list[tuple[str, str]]:
+    """Pairs of top packages that each import the other, directly or through others."""
+    tops = sorted({m.split(".")[1] for m in graph.modules if m.count(".") >= 1})
+    found = []
+    for i, a in enumerate(tops):
+        for b in tops[i + 1 :]:
+            pa, pb = f"nanoflie.{a}", f"nanoflie.{b}"
+            if graph.chain_exists(importer=pa, imported=pb, as_packages=True) and graph.chain_exists(
+                importer=pb, imported=pa, as_packages=True
+            ):
+                found.append((a, b))
+    return found
+
+
+def module_circles(graph) -> list[str]:
+    """Modules that reach themselves through their own imports."""
+    out = []
+    for m in sorted(graph.modules):
+        for d in graph.find_modules_directly_imported_by(m):
+            if graph.chain_exists(importer=d, imported=m):
+                out.append(f"{m} -> {d}")
+    return out
+
+
+def test_no_package_imports_another_that_imports_it(graph):
+    assert package_circles(graph) == []
+
+
+def test_no_module_import_circle(graph):
+    assert module_circles(graph) == []

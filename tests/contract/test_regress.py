@@ -5,9 +5,9 @@ from dataclasses import fields
 
 import pytest
 
-from nanoflie.cli import main
+from nanoflie.commands.cli import main
+from nanoflie.commands.regress import DEFAULT_TOLERANCES, SUITES, compare, entry_metrics, flatten
 from nanoflie.control.position import ThesisPidOptions
-from nanoflie.regress import DEFAULT_TOLERANCES, SUITES, compare, entry_metrics, flatten
 
 SPEC = {"scenario": "s", "overrides": [], "seeds": [0], "duration_s": None}
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from nanoflie.scenario_docs import REGENERATE, render
+from nanoflie.commands.scenario_docs import REGENERATE, render
 
 ROOT = Path(__file__).resolve().parents[2]
 THIS = Path(__file__).resolve()

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.sweep import SweepResult, SweepSpec, reduce_cells, write_summary
+from nanoflie.commands.cli import main
+from nanoflie.sweep.spec import SweepResult, SweepSpec
+from nanoflie.sweep.summary import reduce_cells, write_summary
 
 STAGES = ("preprocess", "features", "matching", "ransac", "bundle_adjustment")
 
@@ -155,7 +156,8 @@ def test_timing_means_from_the_slam_block(folders, tmp_path):
 
 def test_hover_rows_follow_table_7_5_order_whatever_the_folder_order():
     """lag100 sorts before lag75 as text; the table orders rows by lag as the thesis does."""
-    from nanoflie.report import RunFolder, hover_table
+    from nanoflie.report.folders import RunFolder
+    from nanoflie.report.page import hover_table
     from nanoflie.scenario import load_scenario
 
     hover = {"rmse_cm": dict.fromkeys(("x", "y", "z", "xyz"), 1.0), "window_s": 60.0}

@@ -17,10 +17,10 @@ rr = pytest.importorskip("rerun")
 
 from rerun.chunk import RrdReader  # noqa: E402
 
-from nanoflie.cli import main  # noqa: E402
+from nanoflie.commands.cli import main  # noqa: E402
+from nanoflie.core.messages import Baro, CameraFrame  # noqa: E402
 from nanoflie.estimation.kinect.detector import Detection, DetectionResult  # noqa: E402
-from nanoflie.flight import fly  # noqa: E402
-from nanoflie.messages import Baro, CameraFrame  # noqa: E402
+from nanoflie.flight.sim import fly  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
 from nanoflie.viz import RerunOptions, rerun_observer  # noqa: E402
 

@@ -14,10 +14,11 @@ import nanoflie  # noqa: F401  (sets MUJOCO_GL=egl before mujoco is imported)
 import mujoco
 import pytest
 
-from nanoflie.assemble import BARE_CF1_MASS_KG, build_vehicle, build_world, scenario_world
-from nanoflie.cli import main
-from nanoflie.errors import ScenarioError
-from nanoflie.rng import RandomStreams
+from nanoflie.commands.cli import main
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.rng import RandomStreams
+from nanoflie.flight.assemble import BARE_CF1_MASS_KG, build_vehicle, build_world, scenario_world
+from nanoflie.pose_sources import source_factory
 from nanoflie.scenario import (
     WORLD_CAMERAS,
     allowed_physics_dts,
@@ -26,7 +27,6 @@ from nanoflie.scenario import (
 )
 from nanoflie.sim.crazyflie import VehicleOptions
 from nanoflie.sim.world import WorldOptions
-from nanoflie.sources import source_factory
 
 
 @pytest.mark.parametrize("name", list_scenarios())

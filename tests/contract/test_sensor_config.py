@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.errors import ScenarioError
+from nanoflie.commands.cli import main
+from nanoflie.core.errors import ScenarioError
 from nanoflie.scenario import load_scenario
 from nanoflie.sim.sensors.baro import BaroOptions
 

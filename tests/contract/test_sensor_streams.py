@@ -26,9 +26,9 @@ from nanoflie.hardware.stream_readers import (
     NetStreamOptions,
     VideoFrameStream,
 )
-from nanoflie.hardware.streams import encode_depth_frame, encode_ground_baro
 from nanoflie.scenario import load_scenario
-from nanoflie.serve import SimServer, build_vehicle
+from nanoflie.serve.server import SimServer, build_vehicle
+from nanoflie.wire.side_streams import encode_depth_frame, encode_ground_baro
 
 REST_S = 1.0  # the vehicle has settled on the floor by then
 
@@ -125,12 +125,12 @@ def test_served_ground_baro_and_mocap_arrive_in_flight_time(served_vislam):
 
 
 def test_served_depth_matches_a_direct_render():
-    from nanoflie.assemble import build_vehicle as assemble_vehicle
-    from nanoflie.assemble import scenario_world
-    from nanoflie.rng import RandomStreams
-    from nanoflie.serve_streams import KINECT_CAMERA, kinect_rig_options
+    from nanoflie.core.rng import RandomStreams
+    from nanoflie.flight.assemble import build_vehicle as assemble_vehicle
+    from nanoflie.flight.assemble import scenario_world
+    from nanoflie.pose_sources import source_factory
+    from nanoflie.serve.sensors import KINECT_CAMERA, kinect_rig_options
     from nanoflie.sim.sensors.kinect import KinectRig
-    from nanoflie.sources import source_factory
 
     sc = load_scenario("hover_kinect", ["pose_source.kinect.add_noise=false"])
     server, stop, th = _serve(sc)

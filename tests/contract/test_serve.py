@@ -23,14 +23,14 @@ from cflib.crazyflie import Crazyflie  # noqa: E402
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
 from hil_common import free_base_port, within  # noqa: E402
 
-from nanoflie.constants import GRAVITY_M_S2  # noqa: E402
-from nanoflie.errors import LinkError, ScenarioError  # noqa: E402
+from nanoflie.core.constants import GRAVITY_M_S2  # noqa: E402
+from nanoflie.core.errors import LinkError, ScenarioError  # noqa: E402
+from nanoflie.core.messages import Attitude, Battery, ImuSample, Setpoint  # noqa: E402
 from nanoflie.hardware.crazyflie import CflibOptions, CflibVehicle  # noqa: E402
 from nanoflie.hardware.mocap import UdpMocapSource  # noqa: E402
-from nanoflie.hardware.streams import side_ports  # noqa: E402
-from nanoflie.messages import Attitude, Battery, ImuSample, Setpoint  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
-from nanoflie.serve import SimServer, main_serve, serve  # noqa: E402
+from nanoflie.serve.server import SimServer, main_serve, serve  # noqa: E402
+from nanoflie.wire.side_streams import side_ports  # noqa: E402
 
 if not cflib_crtp.CLASSES:
     cflib_crtp.init_drivers()

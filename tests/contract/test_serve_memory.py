@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from nanoflie.scenario import load_scenario
-from nanoflie.serve import SimServer
+from nanoflie.serve.server import SimServer
 
 
 def test_served_vehicle_queues_no_unread_telemetry() -> None:

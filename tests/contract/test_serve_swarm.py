@@ -20,13 +20,13 @@ cflib_crtp = pytest.importorskip("cflib.crtp")
 from cflib.crazyflie.swarm import CachedCfFactory, Swarm  # noqa: E402
 from hil_common import SHORT_HOVER, THESIS_MOCAP_RMSE_CM, free_base_port, within  # noqa: E402
 
-from nanoflie.errors import ScenarioError  # noqa: E402
-from nanoflie.flight import make_controller  # noqa: E402
-from nanoflie.hardware.streams import side_ports  # noqa: E402
-from nanoflie.messages import PoseEstimate  # noqa: E402
-from nanoflie.mission import Timeline  # noqa: E402
+from nanoflie.core.errors import ScenarioError  # noqa: E402
+from nanoflie.core.messages import PoseEstimate  # noqa: E402
+from nanoflie.flight.mission import Timeline  # noqa: E402
+from nanoflie.flight.sim import make_controller  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
-from nanoflie.serve import SimServer, main_serve  # noqa: E402
+from nanoflie.serve.server import SimServer, main_serve  # noqa: E402
+from nanoflie.wire.side_streams import side_ports  # noqa: E402
 
 if not cflib_crtp.CLASSES:
     cflib_crtp.init_drivers()
@@ -147,9 +147,9 @@ def _pixels_of(model, seg, root_body: int) -> int:
 def test_a_vehicles_camera_sees_the_other_vehicles_of_its_world():
     import mujoco
 
-    from nanoflie.assemble import build_swarm
-    from nanoflie.rng import RandomStreams
-    from nanoflie.serve_streams import ServeSensors
+    from nanoflie.core.rng import RandomStreams
+    from nanoflie.flight.assemble import build_swarm
+    from nanoflie.serve.sensors import ServeSensors
 
     sc = load_scenario("serve_cf2")
     vs = build_swarm(

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import yaml
 
-from nanoflie.cli import main
-from nanoflie.geometry.camera_models import FovCamera
-from nanoflie.geometry.camera_yaml import save_camera_yaml
+from nanoflie.commands.cli import main
+from nanoflie.core.geometry.camera_models import FovCamera
+from nanoflie.core.geometry.camera_yaml import save_camera_yaml
 
 T0 = 1_000_000_000
 SIZE = (48, 64)  # rows, cols of the frames on disk

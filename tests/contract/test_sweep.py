@@ -7,8 +7,8 @@ from dataclasses import replace
 
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.sweep import build_cells, load_sweep, run_sweep
+from nanoflie.commands.cli import main
+from nanoflie.sweep.runner import build_cells, load_sweep, run_sweep
 
 TINY = """\
 name: tiny

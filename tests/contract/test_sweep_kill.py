@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from nanoflie.sweep import is_sweep_folder
+from nanoflie.sweep.runner import is_sweep_folder
 
 SWEEP = """\
 name: killed
@@ -74,7 +74,7 @@ def _cmdline(pid: int) -> str:
 def test_sigkill_of_sweep_takes_its_workers_with_it(tmp_path: Path) -> None:
     spec = tmp_path / "killed.yaml"
     spec.write_text(SWEEP)
-    code = "import sys; from nanoflie.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; from nanoflie.commands.cli import main; sys.exit(main(sys.argv[1:]))"
     proc = subprocess.Popen(
         [
             sys.executable,

@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from nanoflie.cli import main
-from nanoflie.sweep import is_sweep_folder
+from nanoflie.commands.cli import main
+from nanoflie.sweep.runner import is_sweep_folder
 
 SWEEP = "scenario: hover_mocap\naxes: {pose_source.mocap.lag_s: [0.0]}\nseeds: [0]\nduration_s: 1\n"
 

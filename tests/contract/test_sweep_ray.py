@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from nanoflie.sweep import load_sweep, run_sweep
+from nanoflie.sweep.runner import load_sweep, run_sweep
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install '.[ray]')")
 

@@ -169,7 +169,7 @@ def _rollout(n: int, steps: int, seed: int) -> list[np.ndarray]:
 
 def test_rows_on_threads_equal_rows_on_one(monkeypatch):
     import nanoflie.envs.vector_batch as vb
-    from nanoflie.jit import ENABLED, THREADS
+    from nanoflie.core.jit import ENABLED, THREADS
 
     if not ENABLED or THREADS < 2:
         pytest.skip("needs numba with at least two threads")

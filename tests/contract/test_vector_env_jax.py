@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import nanoflie.envs  # noqa: F401  (registers the envs)
-from nanoflie.envs import accel
+from nanoflie.sim import accel
 
 N = 3
 
@@ -77,7 +77,7 @@ def test_the_per_row_program_matches_too(monkeypatch):
     # control) branch once per substep for the batch; other calls select every tick per row.
     # Forced onto the per-row program, at 50 Hz and at 100 Hz (5 physics steps a period),
     # the results must not change.
-    from nanoflie.envs.accel.substeps import JaxSubsteps
+    from nanoflie.sim.accel.substeps import JaxSubsteps
 
     monkeypatch.setattr(JaxSubsteps, "_phase", lambda self: None)
     for seed, hz in ((6, 50.0), (7, 100.0)):
@@ -134,8 +134,8 @@ def test_unknown_physics_is_refused():
 def test_phase_is_shared_only_when_every_running_row_agrees():
     from types import SimpleNamespace
 
-    from nanoflie.envs.accel.substeps import JaxSubsteps
     from nanoflie.sim import airframe_kernels as vk
+    from nanoflie.sim.accel.substeps import JaxSubsteps
 
     iopt = np.zeros(vk.I_SIZE, dtype=np.int64)
     iopt[[vk.I_RATE_DIV, vk.I_FUS_DIV, vk.I_ATT_DIV, vk.I_AERO_DIV]] = 1, 2, 2, 5

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import yaml
 
-from nanoflie.errors import ScenarioError
+from nanoflie.analysis.trajectory import EurocState, Trajectory, read_tum, write_euroc_groundtruth
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.geometry.camera_yaml import save_camera_yaml
 from nanoflie.estimation.vislam.manager import R_CtoB_FORWARD
-from nanoflie.geometry.camera_yaml import save_camera_yaml
+import nanoflie.commands.slam as offline
 from nanoflie.sim.vislam_scene import SequenceOptions, render_sequence
-from nanoflie.sources import offline_slam as offline
-from nanoflie.trajectory import EurocState, Trajectory, read_tum, write_euroc_groundtruth
 
 
 def _write_dataset(root, seq) -> None:

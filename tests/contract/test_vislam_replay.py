@@ -9,10 +9,10 @@ import json
 import pytest
 import yaml
 
-from nanoflie.flight import fly
-from nanoflie.record import EurocRecorder
+from nanoflie.commands.record import EurocRecorder
+from nanoflie.flight.sim import fly
+import nanoflie.commands.slam as offline
 from nanoflie.scenario import load_scenario
-from nanoflie.sources import offline_slam as offline
 
 DURATION_S = 11.0  # the lift, the first map after it (start_s + min_wait_s) and a hover
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from nanoflie.errors import ScenarioError
-from nanoflie.flight import fly
+from nanoflie.core.errors import ScenarioError
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 

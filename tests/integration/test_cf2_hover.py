@@ -1,7 +1,7 @@
 """The Crazyflie 2.1 flies on its own calibration (Förster 2015), not the thesis CF1's."""
 
-from nanoflie.flight import fly
-from nanoflie.outputs import compute_metrics
+from nanoflie.flight.outputs import compute_metrics
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 SHORT = [

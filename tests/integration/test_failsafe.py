@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from nanoflie.flight import fly
-from nanoflie.outputs import compute_metrics
+from nanoflie.flight.outputs import compute_metrics
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 BASE = [

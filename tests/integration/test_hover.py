@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from nanoflie.flight import fly
-from nanoflie.outputs import compute_metrics
+from nanoflie.flight.outputs import compute_metrics
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 SHORT = [
@@ -40,8 +40,8 @@ def test_battery_drains_and_hover_throttle_rises():
 
 
 def test_watchdog_cuts_motors_when_setpoints_stop():
-    from nanoflie.flight import spawn_rngs
-    from nanoflie.messages import Setpoint
+    from nanoflie.core.messages import Setpoint
+    from nanoflie.flight.sim import spawn_rngs
     from nanoflie.sim.crazyflie import SimCrazyflie
     from nanoflie.sim.world import World
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from nanoflie.flight import fly
-from nanoflie.outputs import compute_metrics
+from nanoflie.flight.outputs import compute_metrics
+from nanoflie.flight.sim import fly
+from nanoflie.pose_sources import FlightObserver
 from nanoflie.scenario import load_scenario
-from nanoflie.sources import FlightObserver
 
 SHORT = [
     "mission.takeoff.settle_s=4",

@@ -14,11 +14,11 @@ import cv2
 import numpy as np
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.dataset import load_euroc
-from nanoflie.flight import fly
-from nanoflie.geometry.camera_models import FovCamera
+from nanoflie.analysis.dataset import load_euroc
+from nanoflie.commands.cli import main
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.geometry.camera_models import FovCamera
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 DURATION = 3.0

@@ -22,10 +22,10 @@ import cv2
 import numpy as np
 import yaml
 
-from nanoflie.cli import main
-from nanoflie.dataset import RECORDING_MANIFEST, load_euroc
+from nanoflie.analysis.dataset import RECORDING_MANIFEST, load_euroc
+from nanoflie.commands.cli import main
 
-_MAIN = "import sys; from nanoflie.cli import main; sys.exit(main(sys.argv[1:]))"
+_MAIN = "import sys; from nanoflie.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 def _rows(path: Path) -> int:
@@ -91,7 +91,7 @@ def test_killed_record_leaves_a_marked_dataset_whose_prefix_loads(tmp_path, capl
     listed = _stamps(root / "cam0/data.csv")
     expected = int(np.count_nonzero(listed <= t_end))
     assert expected >= 20
-    with caplog.at_level(logging.WARNING, logger="nanoflie.dataset"):
+    with caplog.at_level(logging.WARNING, logger="nanoflie.analysis.dataset"):
         ds = load_euroc(tmp_path)
     assert f"incomplete recording, {expected} frames usable" in caplog.text
     assert ds.complete is False and len(ds.cam0) == expected and ds.cam0.missing == 0
@@ -116,7 +116,7 @@ def test_finished_record_is_marked_and_a_foreign_folder_refused(tmp_path, capsys
     assert doc["complete"] is True and doc["rows"]["cam"] == len(load_euroc(tmp_path / "a").cam0)
     assert load_euroc(tmp_path / "a").complete is True
     (tmp_path / "a/mav0" / RECORDING_MANIFEST).unlink()  # as a published dataset: no manifest
-    with caplog.at_level(logging.WARNING, logger="nanoflie.dataset"):
+    with caplog.at_level(logging.WARNING, logger="nanoflie.analysis.dataset"):
         assert load_euroc(tmp_path / "a").complete is None
     assert "incomplete" not in caplog.text
     foreign = tmp_path / "b/mav0"

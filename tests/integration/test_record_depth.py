@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import yaml
 
-import nanoflie.flight as flight
-from nanoflie.dataset import load_euroc
-from nanoflie.record import EurocRecorder
+import nanoflie.flight.sim as flight
+from nanoflie.analysis.dataset import load_euroc
+from nanoflie.commands.record import EurocRecorder
+from nanoflie.pose_sources import MocapFlightSource
 from nanoflie.scenario import load_scenario
 from nanoflie.sim.sensors.kinect import add_kinect
-from nanoflie.sources import MocapFlightSource
 
 
 class _MocapWithCeilingKinect:

@@ -9,8 +9,8 @@ import nanoflie  # noqa: F401  (sets MUJOCO_GL=egl before mujoco is imported)
 import cv2
 import numpy as np
 
-from nanoflie.cli import main
-from nanoflie.snapshot import FILES, depth_colormap
+from nanoflie.commands.cli import main
+from nanoflie.commands.snapshot import FILES, depth_colormap
 
 
 def test_snapshot_writes_the_pngs(tmp_path, capsys) -> None:

@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
+from nanoflie.analysis.metrics import ate
+from nanoflie.analysis.trajectory import Trajectory
 from nanoflie.estimation.vislam.alignment import ScaleOptions
 from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
 from nanoflie.estimation.vislam.optimiser import OptimiserOptions
-from nanoflie.metrics import ate
 from nanoflie.sim.vislam_scene import SequenceOptions, render_sequence, run_sequence
-from nanoflie.trajectory import Trajectory
 
 SEQ = SequenceOptions(duration_s=5.0, lift_s=1.5, speed=2.5, attitude_noise_deg=0.2)
 

@@ -8,9 +8,9 @@ import json
 import cv2
 import pytest
 
-from nanoflie.cli import main
-from nanoflie.dataset import load_euroc
-from nanoflie.geometry.camera_models import EquidistantCamera
+from nanoflie.analysis.dataset import load_euroc
+from nanoflie.commands.cli import main
+from nanoflie.core.geometry.camera_models import EquidistantCamera
 
 pytestmark = pytest.mark.slow
 

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from deferred_import import Deferred
 
-from nanoflie.envs import accel
+from nanoflie.sim import accel
 from nanoflie.sim import airframe_kernels as vk
 from nanoflie.sim import freeflight as ffm
 from nanoflie.sim.onboard_tick import V_PWM, V_SCALE
 
 pytestmark = pytest.mark.skipif(not accel.available(), reason="JAX is not installed")
 jax = Deferred("jax")
-ja = Deferred("nanoflie.envs.accel.airframe")
-jp = Deferred("nanoflie.envs.accel.physics")  # imported when a test first uses them
+ja = Deferred("nanoflie.sim.accel.airframe")
+jp = Deferred("nanoflie.sim.accel.physics")  # imported when a test first uses them
 
 N = 256
 BIT = 16  # mjDSBL_CONTACT

@@ -17,20 +17,20 @@ import pytest
 from deferred_import import Deferred
 
 import nanoflie.envs  # noqa: F401  (registers the envs)
-from nanoflie.envs import accel
-from nanoflie.pid import saturate_int16, wrap_deg
-from nanoflie.sim import onboard_tick as ot
-from nanoflie.sim.firmware.mixer import mix_kernel
-from nanoflie.sim.firmware.stabilizer import (
+from nanoflie.firmware.mixer import mix_kernel
+from nanoflie.firmware.pid import saturate_int16, wrap_deg
+from nanoflie.firmware.stabilizer import (
     MODE_ON_ERROR,
     MODE_SHIFT,
     MODE_VBAT_COMP,
     MODE_YAW_RATE,
 )
+from nanoflie.sim import accel
+from nanoflie.sim import onboard_tick as ot
 
 pytestmark = pytest.mark.skipif(not accel.available(), reason="JAX is not installed")
 jax = Deferred("jax")
-fw = Deferred("nanoflie.envs.accel.firmware")  # imported when a test first uses them
+fw = Deferred("nanoflie.sim.accel.firmware")  # imported when a test first uses them
 
 BITS = (
     ot.TICK_FUSION, ot.TICK_ATTITUDE, ot.TICK_RATES, ot.TICK_MOTORS,

@@ -11,8 +11,8 @@ from euroc_samples import EUROC_CAM0_YAML
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nanoflie.errors import ScenarioError
-from nanoflie.geometry.camera_models import (
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.geometry.camera_models import (
     Camera,
     FovCamera,
     LensSpec,
@@ -23,7 +23,7 @@ from nanoflie.geometry.camera_models import (
     incidence_angle_deg,
     pal_fisheye_default,
 )
-from nanoflie.geometry.camera_yaml import (
+from nanoflie.core.geometry.camera_yaml import (
     load_camera_calibration,
     load_camera_yaml,
     save_camera_yaml,

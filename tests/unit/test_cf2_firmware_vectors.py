@@ -15,15 +15,15 @@ from pathlib import Path
 
 import pytest
 
-from nanoflie.sim.firmware.cf2 import power
-from nanoflie.sim.firmware.cf2.attitude import AttitudeController
-from nanoflie.sim.firmware.cf2.controller import ControllerPid
-from nanoflie.sim.firmware.cf2.filters import F
-from nanoflie.sim.firmware.cf2.pid import Pid
-from nanoflie.sim.firmware.cf2.planner import Planner, trajectory_from_memory
-from nanoflie.sim.firmware.cf2.position import PositionController
-from nanoflie.sim.firmware.cf2.pptraj import POLY4D_SIZE, is_traj_eval_valid
-from nanoflie.sim.firmware.cf2.types import (
+from nanoflie.firmware.cf2 import power
+from nanoflie.firmware.cf2.attitude import AttitudeController
+from nanoflie.firmware.cf2.controller import ControllerPid
+from nanoflie.firmware.cf2.filters import F
+from nanoflie.firmware.cf2.pid import Pid
+from nanoflie.firmware.cf2.planner import Planner, trajectory_from_memory
+from nanoflie.firmware.cf2.position import PositionController
+from nanoflie.firmware.cf2.pptraj import POLY4D_SIZE, is_traj_eval_valid
+from nanoflie.firmware.cf2.types import (
     Attitude,
     Control,
     SensorData,
@@ -369,7 +369,7 @@ def test_controller_declares_the_firmware_groups_and_params_act():
 
 
 def test_trajectory_memory_bounds_are_checked():
-    from nanoflie.sim.firmware.cf2.pptraj import pieces_from_memory
+    from nanoflie.firmware.cf2.pptraj import pieces_from_memory
 
     mem = bytes(4096)
     assert len(pieces_from_memory(mem, 4096 - 2 * POLY4D_SIZE, 2)) == 2

@@ -10,15 +10,15 @@ import struct
 import numpy as np
 import pytest
 
-from nanoflie.sim.firmware.cf2.stack import PRIORITY_LOWLEVEL, Cf2Stack
-from nanoflie.sim.firmware.cf2.supervisor import State as Sup
-from nanoflie.sim.firmware.cf2.types import Setpoint, StabMode
+from nanoflie.firmware.cf2.stack import PRIORITY_LOWLEVEL, Cf2Stack
+from nanoflie.firmware.cf2.supervisor import State as Sup
+from nanoflie.firmware.cf2.types import Setpoint, StabMode
 
 HOVER_PWM = 36000  # the CF2.1's hover thrust on its Förster curve (about 55 %)
 
 
 def _vehicle(*overrides: str, seed: int = 0):
-    from nanoflie.rng import RandomStreams
+    from nanoflie.core.rng import RandomStreams
     from nanoflie.scenario import load_scenario
     from nanoflie.sim.crazyflie import SimCrazyflie
     from nanoflie.sim.world import World
@@ -239,7 +239,7 @@ def _hand(v, goal_m: float) -> None:
 
 
 def test_complementary_z_follows_the_barometer_when_lifted_to_1_m(record_property):
-    from nanoflie.sim.firmware.cf2.baro_driver import scale_baro
+    from nanoflie.firmware.cf2.baro_driver import scale_baro
     from nanoflie.sim.sensors.baro import pressure_at_asl_pa
 
     v = _vehicle()
@@ -435,7 +435,7 @@ def test_variables_carry_the_firmware_names_and_switch_the_estimator():
 
 
 def test_the_mocap_bridge_is_validated_and_cf1_has_no_stack():
-    from nanoflie.errors import ScenarioError
+    from nanoflie.core.errors import ScenarioError
     from nanoflie.scenario import load_scenario
 
     with pytest.raises(ScenarioError, match="extpos_from_mocap needs vehicle.firmware: cf2"):
@@ -448,7 +448,7 @@ def test_the_mocap_bridge_is_validated_and_cf1_has_no_stack():
 
 # -- the Kalman estimator alone -----------------------------------------------------------------
 def _kalman_at_rest(seconds: float, ext, flying=False):
-    from nanoflie.sim.firmware.cf2.kalman import KalmanEstimator
+    from nanoflie.firmware.cf2.kalman import KalmanEstimator
 
     log: list[str] = []
     k = KalmanEstimator(0, log.append)
@@ -474,7 +474,7 @@ def test_kalman_converges_on_external_positions_and_resets_out_of_bounds():
 
 
 def test_kalman_pose_update_corrects_the_yaw():
-    from nanoflie.sim.firmware.cf2.kalman import KalmanEstimator
+    from nanoflie.firmware.cf2.kalman import KalmanEstimator
 
     k = KalmanEstimator(0)
     yaw = math.radians(20.0)

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from nanoflie.messages import Setpoint
+from nanoflie.core.messages import Setpoint
 
 
 def _vehicle(firmware: str = "cf1_2014", seed: int = 4):
-    from nanoflie.rng import RandomStreams
+    from nanoflie.core.rng import RandomStreams
     from nanoflie.scenario import load_scenario
     from nanoflie.sim.crazyflie import SimCrazyflie
     from nanoflie.sim.world import World

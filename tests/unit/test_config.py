@@ -2,8 +2,8 @@
 
 import pytest
 
-from nanoflie.config import from_dict
-from nanoflie.errors import ScenarioError
+from nanoflie.core.config import from_dict
+from nanoflie.core.errors import ScenarioError
 from nanoflie.scenario import Scenario, load_scenario
 
 

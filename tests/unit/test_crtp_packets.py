@@ -12,14 +12,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nanoflie.sim.crtp import logblocks as lb
-from nanoflie.sim.crtp.bridge import (
+from nanoflie.crtp import logblocks as lb
+from nanoflie.crtp.bridge import (
     FakeFirmware,
     LogVariable,
     RecordedSetpoint,
     standard_log_names,
 )
-from nanoflie.sim.crtp.packets import (
+from nanoflie.crtp.packets import (
     MAX_PAYLOAD,
     Packet,
     ParseError,
@@ -32,9 +32,9 @@ from nanoflie.sim.crtp.packets import (
     parse_rpyt,
     read_u16,
 )
-from nanoflie.sim.crtp.service import CrtpService
-from nanoflie.sim.crtp.throttle import LinkOptions, LinkShaper
-from nanoflie.sim.crtp.toc import CTYPES, TocError, build_toc, pack_value, unpack_value
+from nanoflie.crtp.service import CrtpService
+from nanoflie.crtp.throttle import LinkOptions, LinkShaper
+from nanoflie.crtp.toc import CTYPES, TocError, build_toc, pack_value, unpack_value
 
 ADDR = ("127.0.0.1", 40000)
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from euroc_samples import EUROC_CAM0_YAML
 
-from nanoflie.dataset import load_euroc
-from nanoflie.errors import ScenarioError
-from nanoflie.geometry.camera_models import PinholeRadtanCamera
+from nanoflie.analysis.dataset import load_euroc
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.geometry.camera_models import PinholeRadtanCamera
 
 IMU_HEADER = ("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
               "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]")

@@ -14,17 +14,17 @@ import numpy as np
 import pytest
 from euroc_samples import EUROC_CAM0_YAML
 
-from nanoflie.cli import main
-from nanoflie.dataset import load_euroc
-from nanoflie.estimation.vislam.imu_init import attitude_from_gravity, imu_start, standstill
-from nanoflie.estimation.vislam.preprocess import PreprocessOptions, options_for_source
-from nanoflie.estimation.vislam.status import estimator_status
-from nanoflie.geometry.camera_models import EquidistantCamera, PinholeRadtanCamera
-from nanoflie.geometry.camera_yaml import (
+from nanoflie.analysis.dataset import load_euroc
+from nanoflie.commands.cli import main
+from nanoflie.core.geometry.camera_models import EquidistantCamera, PinholeRadtanCamera
+from nanoflie.core.geometry.camera_yaml import (
     load_camera_calibration,
     load_camera_yaml,
     save_camera_yaml,
 )
+from nanoflie.estimation.vislam.imu_init import attitude_from_gravity, imu_start, standstill
+from nanoflie.estimation.vislam.preprocess import PreprocessOptions, options_for_source
+from nanoflie.estimation.vislam.status import estimator_status
 
 T0 = 1403715273262142976
 OPENVINS_GT = "#time(ns),px,py,pz,qw,qx,qy,qz,vx,vy,vz,bwx,bwy,bwz,bax,bay,baz"
@@ -87,7 +87,7 @@ def test_groundtruth_in_both_layouts(tmp_path: Path, header: str) -> None:
 
 
 def test_absent_images_are_skipped_with_one_warning(tmp_path: Path, caplog) -> None:
-    with caplog.at_level(logging.WARNING, logger="nanoflie.dataset"):
+    with caplog.at_level(logging.WARNING, logger="nanoflie.analysis.dataset"):
         ds = load_euroc(_folder(tmp_path, missing=2))
     assert len(ds.cam0) == 4 and ds.cam0.missing == 2
     assert int(ds.cam0.t_ns[0]) == T0 + 2 * 50_000_000
@@ -209,7 +209,7 @@ def test_euroc_excerpt_no_motion_not_initialised(tmp_path: Path, capsys) -> None
 
 
 def test_fly_metrics_name_an_estimator_that_never_delivered() -> None:
-    from nanoflie.outputs import _outcome, estimator_failure
+    from nanoflie.flight.outputs import _outcome, estimator_failure
 
     outcome = {"status": "not_initialised", "initialised": False, "lost_s": 0.0,
                "reason": "never initialised: every frame was rejected (corrupt_border: 164)"}

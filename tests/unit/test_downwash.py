@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from nanoflie.messages import PoseEstimate, Setpoint
+from nanoflie.core.messages import PoseEstimate, Setpoint
 from nanoflie.sim.downwash import (
     AIR_DENSITY_KG_M3,
     DownwashOptions,
@@ -47,8 +47,8 @@ APART = [(0.0, -0.25, 0.0), (0.0, 0.25, 0.0)]  # on the floor, calibrating at re
 
 
 def _swarm(starts, downwash=True, seed=0):
-    from nanoflie.assemble import build_swarm
-    from nanoflie.rng import RandomStreams
+    from nanoflie.core.rng import RandomStreams
+    from nanoflie.flight.assemble import build_swarm
     from nanoflie.scenario import load_scenario
     from nanoflie.sim.downwash import Downwash
     from nanoflie.sim.swarm import SwarmStepper
@@ -66,8 +66,8 @@ def _swarm(starts, downwash=True, seed=0):
 def _hover_pair(below: bool):
     """Two CF2s hovering on their own controllers, the second 0.4 m below the first (or 1 m
     beside it): the second's mean PWM and height error over the last second."""
-    from nanoflie.flight import make_controller
-    from nanoflie.messages import Goal
+    from nanoflie.core.messages import Goal
+    from nanoflie.flight.sim import make_controller
 
     y1 = 0.0 if below else 1.0
     sc, vs, stepper, dw = _swarm(APART)
@@ -116,8 +116,8 @@ def test_a_vehicle_under_another_sinks_on_the_same_motor_command():
 
 
 def test_one_vehicle_on_the_swarm_stepper_flies_bit_for_bit_as_alone():
-    from nanoflie.assemble import build_swarm, build_vehicle, scenario_world
-    from nanoflie.rng import RandomStreams
+    from nanoflie.core.rng import RandomStreams
+    from nanoflie.flight.assemble import build_swarm, build_vehicle, scenario_world
     from nanoflie.scenario import load_scenario
     from nanoflie.sim.swarm import SwarmStepper
 

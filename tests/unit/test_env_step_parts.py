@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
+from nanoflie.core.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.envs.actions import clip_action
 from nanoflie.envs.observations import OBS_SIZE, obs_bounds, observation
 from nanoflie.envs.options import CrashOptions

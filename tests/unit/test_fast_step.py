@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import nanoflie.envs  # noqa: F401  (registers the envs)
-from nanoflie.flight import fly
+from nanoflie.flight.sim import fly
 from nanoflie.scenario import load_scenario
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from nanoflie.figures import (
+from nanoflie.analysis.figures import (
     FigureError,
     FigureStyle,
     plot_axes,

@@ -6,11 +6,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from nanoflie.messages import Setpoint
-from nanoflie.pid import PidGains, PidState, pid_step, saturate_int16, wrap_deg
-from nanoflie.sim.firmware.commander import Commander
-from nanoflie.sim.firmware.mixer import mix_x
-from nanoflie.sim.firmware.stabilizer import CF1_2014, CF2, AttitudeCommand, AttitudeRateController
+from nanoflie.core.messages import Setpoint
+from nanoflie.firmware.commander import Commander
+from nanoflie.firmware.mixer import mix_x
+from nanoflie.firmware.pid import PidGains, PidState, pid_step, saturate_int16, wrap_deg
+from nanoflie.firmware.stabilizer import CF1_2014, CF2, AttitudeCommand, AttitudeRateController
 
 
 def firmware_2014(errors, dt, kp, ki, kd, ilim):
@@ -119,7 +119,7 @@ def test_cascade_pushes_towards_the_setpoint(profile):
 
 
 def _vehicle(firmware: str, seed: int):
-    from nanoflie.flight import spawn_rngs
+    from nanoflie.flight.sim import spawn_rngs
     from nanoflie.scenario import load_scenario
     from nanoflie.sim.crazyflie import SimCrazyflie
     from nanoflie.sim.world import World
@@ -135,7 +135,7 @@ def test_compiled_tick_equals_the_python_objects_bit_for_bit(firmware):
     two vehicles with the same seed, one on each path, must fly the same bits."""
     import numpy as np
 
-    from nanoflie.messages import Setpoint
+    from nanoflie.core.messages import Setpoint
 
     a, b = _vehicle(firmware, 4), _vehicle(firmware, 4)
     b.firmware.compiled = False  # every tick through the Python objects
@@ -161,9 +161,9 @@ def test_kernels_compiled_and_interpreted_give_the_same_bits():
     """numba compiles without fastmath: the kernels' Python source gives the same results."""
     import numpy as np
 
-    from nanoflie.jit import ENABLED
-    from nanoflie.sim.firmware.mahony import mahony_euler, mahony_kernel
-    from nanoflie.sim.firmware.stabilizer import attitude_kernel, rate_kernel
+    from nanoflie.core.jit import ENABLED
+    from nanoflie.firmware.mahony import mahony_euler, mahony_kernel
+    from nanoflie.firmware.stabilizer import attitude_kernel, rate_kernel
 
     if not ENABLED:
         pytest.skip("numba is not installed or is disabled: only the Python path exists")

@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nanoflie.core.messages import Attitude, CameraFrame, PoseEstimate
 from nanoflie.hardware.stream_readers import FrameCounter
-from nanoflie.messages import Attitude, CameraFrame, PoseEstimate
-from nanoflie.sources.vislam_worker import SlamWorker
+from nanoflie.pose_sources.vislam_worker import SlamWorker
 
 PERIOD = 0.04
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from nanoflie.errors import FrameError
+from nanoflie.core.errors import FrameError
 from nanoflie.hardware.camera import VideoCaptureOptions, VideoCaptureSource
 
 W, H, N = 64, 48, 12

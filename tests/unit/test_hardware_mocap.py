@@ -11,7 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from nanoflie.geometry.rotation import R_to_quat
+from nanoflie.core.geometry.rotation import R_to_quat
+from nanoflie.firmware.mahony import MahonyFilter, MahonyOptions
 from nanoflie.hardware.crazyflie import (
     CflibOptions,
     check_link_budget,
@@ -25,7 +26,6 @@ from nanoflie.hardware.mocap import (
     encode_sample,
     qtm_body_to_pose,
 )
-from nanoflie.sim.firmware.mahony import MahonyFilter, MahonyOptions
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
 

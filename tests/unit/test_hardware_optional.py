@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from nanoflie.errors import LinkError
+from nanoflie.core.errors import LinkError
 from nanoflie.hardware._optional import MissingDependencyError, require
 
 

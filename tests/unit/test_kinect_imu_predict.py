@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from nanoflie.config import from_dict
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.errors import ScenarioError
+from nanoflie.core.config import from_dict
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.messages import Attitude, DepthFrame, ImuSample
 from nanoflie.estimation.kinect import KINECT_V1, KinectTracker, KinectTrackerOptions
-from nanoflie.messages import Attitude, DepthFrame, ImuSample
 from nanoflie.sim.sensors.kinect import apply_kinect_noise
 
 K = KINECT_V1

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nanoflie.errors import FrameError, ScenarioError
+from nanoflie.core.errors import FrameError, ScenarioError
 from nanoflie.sim.sensors.kinect import (
     KINECT_V1,
     KinectNoiseOptions,

@@ -5,19 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nanoflie.config import from_dict
-from nanoflie.errors import ScenarioError
+from nanoflie.core.config import from_dict
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.messages import DepthFrame
 from nanoflie.estimation.kinect import KINECT_V1, Detector, KinectTracker
-from nanoflie.messages import DepthFrame
-from nanoflie.scenario import load_scenario
-from nanoflie.sim.sensors.kinect import apply_kinect_noise
-from nanoflie.sources.kinect import (
+from nanoflie.pose_sources.kinect import (
     KinectFlightSource,
     scaled_intrinsics,
     track_position,
     tracker_options,
 )
-from nanoflie.sources.kinect_options import KinectSourceOptions
+from nanoflie.scenario import load_scenario
+from nanoflie.scenario.kinect_source import KinectSourceOptions
+from nanoflie.sim.sensors.kinect import apply_kinect_noise
 
 
 def _disk(z: np.ndarray, k, p_K: np.ndarray, r: float) -> np.ndarray:
@@ -37,15 +37,15 @@ def test_options_are_validated() -> None:
         from_dict(KinectSourceOptions, {"clutter": [{"track": [[1, 0, 0, 0], [0, 1, 1, 1]]}]})
     with pytest.raises(ScenarioError, match="wait_calibration_s"):
         sc = load_scenario("hover_kinect", ["mission.takeoff.wait_calibration_s=0.5"])
-        from nanoflie.flight import build_world
+        from nanoflie.flight.sim import build_world
 
         _ctx_source(sc, build_world(sc, KinectFlightSource))
 
 
 def _ctx_source(sc, world):
-    from nanoflie.flight import spawn_rngs
+    from nanoflie.flight.sim import spawn_rngs
+    from nanoflie.pose_sources import FlightContext
     from nanoflie.sim.crazyflie import SimCrazyflie
-    from nanoflie.sources import FlightContext
 
     rngs = spawn_rngs(0)
     v = SimCrazyflie(world, sc.vehicle, rngs)

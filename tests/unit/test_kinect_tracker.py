@@ -7,8 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nanoflie.config import from_dict
-from nanoflie.errors import ScenarioError
+from nanoflie.core.config import from_dict
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.messages import Attitude, DepthFrame
 from nanoflie.estimation.kinect import (
     KINECT_V1,
     BackgroundModel,
@@ -22,7 +23,6 @@ from nanoflie.estimation.kinect import (
     estimate_extrinsic,
 )
 from nanoflie.estimation.kinect.calibration import CalibrationError
-from nanoflie.messages import Attitude, DepthFrame
 from nanoflie.sim.sensors.kinect import apply_kinect_noise
 
 K = KINECT_V1

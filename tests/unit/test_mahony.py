@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from nanoflie.sim.firmware.mahony import GyroBiasCalibrator, MahonyFilter
+from nanoflie.firmware.mahony import GyroBiasCalibrator, MahonyFilter
 
 
 def q_about_x(angle_rad):

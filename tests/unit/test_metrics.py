@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq
 
-from nanoflie.metrics import (
+from nanoflie.analysis.metrics import (
     MetricsError,
     StepEvent,
     StepMetricsOptions,
@@ -27,7 +27,7 @@ from nanoflie.metrics import (
     umeyama,
     waypoint_metrics,
 )
-from nanoflie.trajectory import Trajectory, write_tum
+from nanoflie.analysis.trajectory import Trajectory, write_tum
 
 DT = 1e-3
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from dm_control import mjcf
 
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.models import (
     ROOMS,
     VEHICLES,

@@ -187,7 +187,7 @@ def _blobs(image: np.ndarray) -> np.ndarray:
 def scene():
     camera = PalCameraOptions()
     # place spheres 1 m out along the bearings of chosen pixels, incl. near the corners
-    from nanoflie.geometry.camera_models import pal_fisheye_default
+    from nanoflie.core.geometry.camera_models import pal_fisheye_default
 
     fisheye = pal_fisheye_default()
     targets = np.array([[359.5, 287.5], [60, 50], [670, 60], [55, 530], [680, 520], [200, 400],
@@ -279,7 +279,7 @@ def test_compose_timing_drops_and_ground_truth(scene) -> None:
 
 
 def test_unknown_camera_name_is_a_scenario_error(scene) -> None:
-    from nanoflie.errors import ScenarioError
+    from nanoflie.core.errors import ScenarioError
 
     model = scene[0]
     with pytest.raises(ScenarioError, match="allowed: \\['pal'\\]"):

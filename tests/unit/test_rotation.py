@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from nanoflie.geometry.rotation import (
+from nanoflie.core.geometry.rotation import (
     R_to_quat,
     quat_from_rpy,
     quat_mul,

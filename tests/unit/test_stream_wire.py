@@ -1,4 +1,4 @@
-"""The side-stream ports and wire formats of nanoflie serve (nanoflie.hardware.streams)."""
+"""The side-stream ports and wire formats of nanoflie serve (nanoflie.wire.side_streams)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from nanoflie.hardware.streams import (
+from nanoflie.wire.side_streams import (
     BARO_FORMAT,
     DEPTH_FLOAT32_M,
     DEPTH_HEADER,

@@ -2,7 +2,7 @@
 
 import pytest
 
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.models.specs import MOTOR_SPIN, vehicle_spec, yaw_gear
 from nanoflie.sim.airframe import YAW_SIGN
 from nanoflie.sim.power import (

@@ -8,8 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from nanoflie.errors import ScenarioError
-from nanoflie.trajectory import (
+from nanoflie.analysis.trajectory import (
     EurocState,
     Trajectory,
     TrajectoryError,
@@ -20,6 +19,7 @@ from nanoflie.trajectory import (
     write_euroc_groundtruth,
     write_tum,
 )
+from nanoflie.core.errors import ScenarioError
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False, width=64)
 

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from nanoflie.core.geometry.camera_models import pal_fisheye_default
+from nanoflie.core.messages import CameraFrame
 from nanoflie.estimation.vislam.alignment import (
     AttitudeBuffer,
     BaroBuffer,
@@ -14,8 +16,6 @@ from nanoflie.estimation.vislam.alignment import (
     map_scale,
 )
 from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
-from nanoflie.geometry.camera_models import pal_fisheye_default
-from nanoflie.messages import CameraFrame
 
 
 def _qz(deg: float) -> np.ndarray:

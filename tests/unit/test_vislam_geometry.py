@@ -9,6 +9,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from nanoflie.core.geometry.camera_models import pal_fisheye_default
 from nanoflie.estimation.vislam import geometry as g
 from nanoflie.estimation.vislam.ransac import (
     AbsolutePoseOptions,
@@ -17,7 +18,6 @@ from nanoflie.estimation.vislam.ransac import (
     adaptive_ransac,
     sample_distinct,
 )
-from nanoflie.geometry.camera_models import pal_fisheye_default
 
 SEEDS = st.integers(0, 2**32 - 1)
 FAST = settings(max_examples=40, deadline=None)

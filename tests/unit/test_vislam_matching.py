@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 
+from nanoflie.core.geometry.camera_models import pal_fisheye_default
 from nanoflie.estimation.vislam.features import (
     FeatureExtractor,
     camera_roll_deg,
@@ -20,7 +21,6 @@ from nanoflie.estimation.vislam.matching import (
     match_brute,
     match_gated,
 )
-from nanoflie.geometry.camera_models import pal_fisheye_default
 
 
 def _unit(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.geometry.rotation import quat_to_R
 from nanoflie.estimation.vislam.predict import (
     AccelBuffer,
     ImuVelocityFilter,
     PosePredictor,
     propagate,
 )
-from nanoflie.geometry.rotation import quat_to_R
 
 W = 2.0 * np.pi * 0.7  # a 0.7 Hz swing in x and y, like a hover limit cycle
 AMP = np.array([0.3, 0.2, 0.05])

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.errors import FrameError
+from nanoflie.core.config import bounded
+from nanoflie.core.errors import FrameError
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.errors import NanoflieError
+from nanoflie.core.errors import NanoflieError
 
 
 class CalibrationError(NanoflieError):

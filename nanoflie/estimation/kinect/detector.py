@@ -23,9 +23,9 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.errors import FrameError
-from nanoflie.geometry.kinect_intrinsics import KINECT_V1, KinectIntrinsics
+from nanoflie.core.config import bounded
+from nanoflie.core.errors import FrameError
+from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1, KinectIntrinsics
 
 Selection = Literal["furthest_from_background", "nearest_camera", "nearest_previous"]
 

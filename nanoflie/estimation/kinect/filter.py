@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 from scipy.special import gammaincinv
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 
 @dataclass(frozen=True)

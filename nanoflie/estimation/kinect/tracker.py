@@ -1,7 +1,7 @@
 """Kinect tracker: depth-image detection plus the onboard attitude, as a pose estimator.
 
-``KinectTracker.feed(message)`` takes :class:`~nanoflie.messages.DepthFrame` (float32 metres;
-NaN, inf and 0 invalid; simulated or real) and :class:`~nanoflie.messages.Attitude` (onboard
+``KinectTracker.feed(message)`` takes :class:`~nanoflie.core.messages.DepthFrame` (float32 metres;
+NaN, inf and 0 invalid; simulated or real) and :class:`~nanoflie.core.messages.Attitude` (onboard
 estimate). The first ``background.n_frames`` depth frames build the background and return no
 pose (keep the vehicle out of view, or landed away from where it will fly). Afterwards each
 depth frame returns a pose (thesis eq. 4.29): position p_W = T_KtoW [p_K, 1] from the detection,
@@ -17,7 +17,7 @@ rotation from the onboard attitude interpolated to the capture time (rotated by
   missed frames up to ``filter.max_coast_s``;
 - ``"both"``: ``[raw, filtered]`` for the same frame.
 
-With ``filter.prediction: imu`` the tracker also takes :class:`~nanoflie.messages.ImuSample`
+With ``filter.prediction: imu`` the tracker also takes :class:`~nanoflie.core.messages.ImuSample`
 and the filtered pose is IMU-aided (:meth:`KinectTracker.filtered_position`); gating, coasting
 and the raw path are unchanged.
 """
@@ -31,15 +31,15 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.config import bounded, to_dict
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.errors import FrameError, ScenarioError
+from nanoflie.core.config import bounded, to_dict
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.errors import FrameError, ScenarioError
+from nanoflie.core.geometry.rotation import quat_mul, quat_to_R, slerp
+from nanoflie.core.messages import Attitude, DepthFrame, ImuSample, PoseEstimate
 from nanoflie.estimation.kinect.background import BackgroundModel, BackgroundOptions
 from nanoflie.estimation.kinect.detector import DetectionResult, Detector, DetectorOptions
 from nanoflie.estimation.kinect.filter import FilterOptions, PositionFilter
 from nanoflie.estimation.vislam.predict import PosePredictor
-from nanoflie.geometry.rotation import quat_mul, quat_to_R, slerp
-from nanoflie.messages import Attitude, DepthFrame, ImuSample, PoseEstimate
 
 log = logging.getLogger(__name__)
 

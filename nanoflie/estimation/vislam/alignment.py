@@ -23,8 +23,8 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.geometry.rotation import slerp
+from nanoflie.core.config import bounded
+from nanoflie.core.geometry.rotation import slerp
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,8 @@ Descriptors are ORB's rBRIEF with every keypoint's angle set from the camera rol
 optical axis, quantised to ``roll_step_deg``: features on frames rolled differently compare
 un-rotated, and no per-feature orientation is estimated.
 
-Camera models: :class:`~nanoflie.geometry.camera_models.FovCamera` for the PAL fisheye and
-:class:`~nanoflie.geometry.camera_models.PinholeRadtanCamera` for EuRoC; both turn pixels
+Camera models: :class:`~nanoflie.core.geometry.camera_models.FovCamera` for the PAL fisheye and
+:class:`~nanoflie.core.geometry.camera_models.PinholeRadtanCamera` for EuRoC; both turn pixels
 into unit bearings in the camera frame C.
 """
 
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.geometry.camera_models import Camera
+from nanoflie.core.config import bounded
+from nanoflie.core.geometry.camera_models import Camera
 
 
 @dataclass(frozen=True)

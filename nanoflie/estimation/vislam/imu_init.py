@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from nanoflie.config import bounded
-from nanoflie.geometry.rotation import R_to_quat
+from nanoflie.core.config import bounded
+from nanoflie.core.geometry.rotation import R_to_quat
 
 GRAVITY = 9.80665
 

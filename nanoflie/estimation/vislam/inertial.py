@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.core.constants import GRAVITY_M_S2
 
 GRAVITY_S = np.array([0.0, 0.0, -GRAVITY_M_S2])  # in S (z up), as the simulated world's
 

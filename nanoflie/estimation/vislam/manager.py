@@ -24,7 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
+from nanoflie.core.geometry.camera_models import Camera
+from nanoflie.core.geometry.rotation import R_to_quat, quat_to_R, yaw_from_R
+from nanoflie.core.messages import Attitude, Baro, CameraFrame, ImuSample, PoseEstimate
 from nanoflie.estimation.vislam.alignment import (
     AttitudeBuffer,
     BaroBuffer,
@@ -56,9 +59,6 @@ from nanoflie.estimation.vislam.tracker import (
     new_landmarks,
     track,
 )
-from nanoflie.geometry.camera_models import Camera
-from nanoflie.geometry.rotation import R_to_quat, quat_to_R, yaw_from_R
-from nanoflie.messages import Attitude, Baro, CameraFrame, ImuSample, PoseEstimate
 
 # camera C (x right, y down, z forward) on a forward-looking body B (x forward, y left, z up)
 R_CtoB_FORWARD = ((0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0))

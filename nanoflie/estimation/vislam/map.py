@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
 

@@ -25,7 +25,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix
 from scipy.spatial.transform import Rotation
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 from nanoflie.estimation.vislam.map import SlamMap
 
 

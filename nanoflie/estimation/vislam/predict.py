@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from nanoflie.constants import GRAVITY_M_S2
+from nanoflie.core.constants import GRAVITY_M_S2
 
 
 class AccelBuffer:

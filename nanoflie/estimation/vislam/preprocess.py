@@ -25,7 +25,7 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 Rect = tuple[float, float, float, float]  # x0, y0, x1, y1 as fractions of width and height
 SourceKind = Literal["pal", "euroc", "tumvi"]

@@ -19,7 +19,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 from nanoflie.estimation.vislam import geometry as geo
 from nanoflie.estimation.vislam.refine import refine_pose, refine_relative_pose
 

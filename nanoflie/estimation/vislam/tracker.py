@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 from nanoflie.estimation.vislam import geometry as geo
 from nanoflie.estimation.vislam.features import Features
 from nanoflie.estimation.vislam.map import Keyframe, SlamMap

@@ -26,9 +26,9 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.constants import GRAVITY_M_S2
-from nanoflie.messages import Baro
+from nanoflie.core.config import bounded
+from nanoflie.core.constants import GRAVITY_M_S2
+from nanoflie.core.messages import Baro
 
 if TYPE_CHECKING:
     from nanoflie.sim.crazyflie import SimCrazyflie

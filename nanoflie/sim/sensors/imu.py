@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.constants import GRAVITY_M_S2, RAD_PER_DEG
-from nanoflie.jit import njit
+from nanoflie.core.config import bounded
+from nanoflie.core.constants import GRAVITY_M_S2, RAD_PER_DEG
+from nanoflie.core.jit import njit
 
 
 @dataclass(frozen=True)

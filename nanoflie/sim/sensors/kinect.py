@@ -26,10 +26,10 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.errors import ScenarioError
-from nanoflie.geometry.kinect_intrinsics import KINECT_V1, KinectIntrinsics
-from nanoflie.messages import DepthFrame
+from nanoflie.core.config import bounded
+from nanoflie.core.errors import ScenarioError
+from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1, KinectIntrinsics
+from nanoflie.core.messages import DepthFrame
 from nanoflie.sim.sensors.kinect_noise import (
     KinectNoiseModel,
     KinectNoiseOptions,
@@ -175,7 +175,7 @@ class KinectRigOptions:
 class KinectRig:
     """Renders a Kinect depth frame from a MuJoCo model with a Kinect camera.
 
-    ``render(data)`` returns a :class:`~nanoflie.messages.DepthFrame` (float32 metres, NaN
+    ``render(data)`` returns a :class:`~nanoflie.core.messages.DepthFrame` (float32 metres, NaN
     invalid), captured at ``data.time``. The camera must have been added with
     :func:`add_kinect` (or carry the same intrinsics): its vertical field of view is checked.
     """

@@ -50,9 +50,9 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.errors import FrameError, ScenarioError
-from nanoflie.geometry.kinect_intrinsics import KinectIntrinsics
+from nanoflie.core.config import bounded
+from nanoflie.core.errors import FrameError, ScenarioError
+from nanoflie.core.geometry.kinect_intrinsics import KinectIntrinsics
 
 __all__ = [
     "KinectNoiseOptions", "KinectNoiseModel", "apply_kinect_noise", "from_uint16_mm",

@@ -41,11 +41,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import cv2  # noqa: E402
 import mujoco  # noqa: E402
 
-from nanoflie.config import bounded  # noqa: E402
-from nanoflie.errors import ScenarioError  # noqa: E402
-from nanoflie.geometry.camera_models import FovCamera, pal_fisheye_default  # noqa: E402
-from nanoflie.geometry.camera_yaml import load_camera_yaml  # noqa: E402
-from nanoflie.messages import CameraFrame  # noqa: E402
+from nanoflie.core.config import bounded  # noqa: E402
+from nanoflie.core.errors import ScenarioError  # noqa: E402
+from nanoflie.core.geometry.camera_models import FovCamera, pal_fisheye_default  # noqa: E402
+from nanoflie.core.geometry.camera_yaml import load_camera_yaml  # noqa: E402
+from nanoflie.core.messages import CameraFrame  # noqa: E402
 from nanoflie.sim.sensors.offscreen import OffscreenView, rigid_with  # noqa: E402
 from nanoflie.sim.sensors.pal_chain import (  # noqa: E402
     BorderOptions,

@@ -21,7 +21,7 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 FieldParity = Literal["even", "odd"]
 

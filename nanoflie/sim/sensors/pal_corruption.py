@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.config import bounded
+from nanoflie.core.config import bounded
 
 KINDS = ("row_shift", "vertical_shift", "contrast", "snow", "lost_rows", "blue")
 BLUE_RGB = (0, 0, 255)

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from nanoflie.config import bounded
-from nanoflie.geometry.camera_models import FovCamera, fov_centre_gain
+from nanoflie.core.config import bounded
+from nanoflie.core.geometry.camera_models import FovCamera, fov_centre_gain
 
 _OUTSIDE = -1000.0  # map coordinate that samples the constant border (black)
 

@@ -1,0 +1,1 @@
+"""Metrics, trajectories, dataset readers and the figures of a run."""

@@ -1,0 +1,1 @@
+"""The ``nanoflie`` command line, one module per command."""

@@ -1,0 +1,1 @@
+"""The one flight loop, the mission, the assembler, and flight in simulation and on hardware."""

@@ -1,0 +1,1 @@
+"""``nanoflie report``: one self-contained HTML page from run folders."""

@@ -1,0 +1,1 @@
+"""``nanoflie serve``: simulated Crazyflies for cflib and cfclient, with their side streams."""

@@ -1,0 +1,1 @@
+"""``nanoflie sweep``: grids of scenario overrides x seeds."""
