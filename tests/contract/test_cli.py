@@ -1,5 +1,6 @@
 """CLI contract: exit codes, messages, outputs and determinism."""
 
+import importlib
 import json
 import subprocess
 import sys
@@ -98,7 +99,7 @@ def test_fly_writes_outputs_and_is_deterministic(tmp_path):
     assert other["hover"]["rmse_cm"] != outs[0]["hover"]["rmse_cm"]
 
 
-@pytest.mark.parametrize("cmd", sorted(__import__("nanoflie.commands.cli").cli.COMMAND_MODULES))
+@pytest.mark.parametrize("cmd", sorted(importlib.import_module("nanoflie.commands.cli").COMMAND_MODULES))
 def test_every_subcommand_answers_help(cmd, capsys):
     """Each subcommand module loads and documents itself (or says it is not available)."""
     with pytest.raises(SystemExit) as exc:
