@@ -22,9 +22,8 @@ import cv2
 import mujoco
 import numpy as np
 
-from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions
-from nanoflie.sim.sensors.pal_chain import InterferenceOptions
-from nanoflie.sim.sensors.pal_corruption import CorruptionOptions
+from nanoflie.sim.sensors.options import CorruptionOptions, InterferenceOptions, PalCameraOptions
+from nanoflie.sim.sensors.pal import PalCamera
 
 FALLBACK_SCENE = """
 <mujoco>
@@ -57,7 +56,7 @@ FALLBACK_SCENE = """
 
 def _scene() -> tuple[mujoco.MjModel, str, str]:
     try:
-        from nanoflie.models import build_world
+        from nanoflie.models.world import build_world
 
         root = build_world("crazyflie1_camera", "mocap_lab")
         model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())

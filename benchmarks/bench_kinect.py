@@ -20,16 +20,18 @@ from typing import Any
 import numpy as np
 
 import nanoflie  # noqa: F401  (selects the EGL backend before mujoco loads)
-from nanoflie.estimation.kinect import (
-    KINECT_V1,
-    BackgroundModel,
+from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1
+from nanoflie.estimation.kinect.background import BackgroundModel
+from nanoflie.estimation.kinect.detector import Detector
+from nanoflie.estimation.kinect.options import (
     BackgroundOptions,
-    Detector,
     DetectorOptions,
-    KinectTracker,
     KinectTrackerOptions,
 )
-from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions, add_kinect, apply_kinect_noise
+from nanoflie.estimation.kinect.tracker import KinectTracker
+from nanoflie.sim.sensors.kinect import KinectRig, add_kinect
+from nanoflie.sim.sensors.kinect_noise import apply_kinect_noise
+from nanoflie.sim.sensors.options import KinectRigOptions
 
 
 def _stats(ms: list[float]) -> dict[str, float]:
@@ -52,7 +54,7 @@ def _world() -> tuple[Any, str]:
     from dm_control import mjcf
 
     try:
-        from nanoflie.models import build_world
+        from nanoflie.models.world import build_world
 
         root = build_world()
         source = "nanoflie.models.build_world"

@@ -21,7 +21,7 @@ import nanoflie  # noqa: F401  (selects the EGL backend before mujoco loads)
 from nanoflie.flight.sim import fly
 from nanoflie.pose_sources import FlightObserver
 from nanoflie.scenario import load_scenario
-from nanoflie.viz import rerun_observer
+from nanoflie.viz.rerun_log import rerun_observer
 
 
 def bench_rerun(seconds: float = 20.0, repeats: int = 5) -> dict:

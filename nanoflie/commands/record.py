@@ -164,7 +164,8 @@ class EurocRecorder(FlightObserver):
         import cv2
 
         from nanoflie.core.geometry.camera_yaml import save_camera_yaml
-        from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions
+        from nanoflie.sim.sensors.options import PalCameraOptions
+        from nanoflie.sim.sensors.pal import PalCamera
 
         opts = self.camera_options
         if opts is None:
@@ -202,7 +203,8 @@ class EurocRecorder(FlightObserver):
         model = ctx.world.model
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "kinect") < 0:
             return
-        from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions
+        from nanoflie.sim.sensors.kinect import KinectRig
+        from nanoflie.sim.sensors.options import KinectRigOptions
 
         self._rig = KinectRig(model, "kinect", KinectRigOptions(), self._rng(_KINECT_KEY))
         k = self._rig.intrinsics
@@ -303,7 +305,7 @@ class EurocRecorder(FlightObserver):
     def _depth(self, t: float) -> None:
         import cv2
 
-        from nanoflie.sim.sensors.kinect import to_uint16_mm
+        from nanoflie.sim.sensors.kinect_noise import to_uint16_mm
 
         self.ctx.world.sync()
         frame = self._rig.render(self.ctx.world.data)

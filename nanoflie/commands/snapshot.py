@@ -75,7 +75,7 @@ class _Snapshot:
         from nanoflie.core.rng import RandomStreams
         from nanoflie.flight.assemble import build_world
         from nanoflie.sim.sensors.kinect import add_kinect
-        from nanoflie.sim.sensors.pal import PalCameraOptions
+        from nanoflie.sim.sensors.options import PalCameraOptions
 
         w = sc.world
         start = (w.start_p[0], w.start_p[1], sc.mission.takeoff.height_m)  # hovering
@@ -139,7 +139,7 @@ class _Snapshot:
         return older, newer, pinhole
 
     def corrupted(self, older, newer, corruption_kind: str | None) -> None:
-        from nanoflie.sim.sensors.pal_corruption import KINDS, CorruptionOptions
+        from nanoflie.sim.sensors.options import KINDS, CorruptionOptions
 
         weights = {}
         if corruption_kind is not None:
@@ -171,7 +171,8 @@ class _Snapshot:
         self.save("pinhole_vs_fisheye.png", np.hstack([wide, gap, _bgr(fish.image, colour=True)]))
 
     def depth(self) -> None:
-        from nanoflie.sim.sensors.kinect import KinectRig, KinectRigOptions
+        from nanoflie.sim.sensors.kinect import KinectRig
+        from nanoflie.sim.sensors.options import KinectRigOptions
 
         rig = KinectRig(self.model, "kinect", KinectRigOptions(), self.streams.kinect)
         try:
@@ -219,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
     if not math.isfinite(args.yaw_rate):
         raise ScenarioError(f"--yaw-rate must be a finite number of deg/s, got {args.yaw_rate}",
                             key="--yaw-rate")
-    from nanoflie.sim.sensors.pal_corruption import KINDS
+    from nanoflie.sim.sensors.options import KINDS
 
     if args.corruption is not None and args.corruption not in KINDS:
         raise ScenarioError(f"{args.corruption!r} is not allowed; allowed: {', '.join(KINDS)}",

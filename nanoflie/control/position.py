@@ -13,37 +13,13 @@ update in :attr:`ThesisPositionController.terms`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.core.config import bounded
+from nanoflie.control.options import ThesisPidOptions
 from nanoflie.core.geometry.rotation import yaw_from_quat
 from nanoflie.core.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 from nanoflie.firmware.pid import PidGains, PidState, pid_step, wrap_deg
-
-
-@dataclass(frozen=True)
-class ThesisPidOptions:
-    kp_xy_deg_m: float = bounded(21.0, 0.0, 200.0)
-    ki_xy_deg_ms: float = bounded(0.0, 0.0, 200.0, "the thesis used PD (no integral)")
-    kd_xy_deg_s_m: float = bounded(14.0, 0.0, 200.0)
-    i_limit_xy_m_s: float = bounded(1.0, 0.0, 100.0)
-    kp_z_pwm_m: float = bounded(15000.0, 0.0, 1e6)
-    ki_z_pwm_ms: float = bounded(20000.0, 0.0, 1e6)
-    kd_z_pwm_s_m: float = bounded(9000.0, 0.0, 1e6)
-    i_limit_z_m_s: float = bounded(0.25, 0.0, 100.0, "integral clamp, in m s")
-    hover_thrust_pwm: float = bounded(55000.0, 0.0, 65535.0, "constant thrust offset")
-    kp_yaw_deg_s_deg: float = bounded(2.0, 0.0, 50.0)
-    max_angle_deg: float = bounded(
-        25.0, 1.0, 60.0, "tilt limit; the loaded vehicle holds altitude to about 24 deg"
-    )
-    max_yawrate_deg_s: float = bounded(90.0, 0.0, 720.0)
-    thrust_min_pwm: float = bounded(20000.0, 0.0, 65535.0)
-    thrust_max_pwm: float = bounded(60000.0, 0.0, 65535.0)
-    thrust_range_pwm: float = bounded(6000.0, 0.0, 65535.0, "threshold on |thrust - hover|")
-    d_cutoff_hz: float = bounded(1.0, 0.0, 1000.0, "low-pass on the D term; 0 = off")
-    max_dt_s: float = bounded(0.5, 0.001, 10.0, "a larger pose gap resets the D terms")
 
 
 class ThesisPositionController:

@@ -22,38 +22,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
-from nanoflie.core.config import bounded
+from nanoflie.control.options import PredictiveOptions
 from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.core.messages import ControllerTerms, Goal, PoseEstimate, Setpoint
 from nanoflie.firmware.pid import wrap_deg
-
-
-@dataclass(frozen=True)
-class PredictiveOptions:
-    tau_s: float = bounded(0.12, 0.01, 2.0, "acceleration lag of the attitude loop + motors")
-    actuation_delay_s: float = bounded(0.007, 0.0, 1.0, "radio latency to the vehicle")
-    q_pos: float = bounded(4.0, 0.0, 1e6, "LQR weight on position (1/m^2)")
-    q_vel: float = bounded(1.0, 0.0, 1e6)
-    q_acc: float = bounded(0.0, 0.0, 1e6)
-    r_acc: float = bounded(0.5, 1e-6, 1e6, "LQR weight on the commanded acceleration")
-    q_pos_z: float = bounded(10.0, 0.0, 1e6)
-    r_acc_z: float = bounded(0.2, 1e-6, 1e6)
-    meas_std_m: float = bounded(0.02, 1e-5, 10.0, "expected pose noise")
-    accel_noise_m_s2: float = bounded(0.5, 1e-5, 100.0, "process noise on velocity")
-    bias_walk_m_s2: float = bounded(0.05, 0.0, 10.0)
-    hover_thrust_pwm: float = bounded(55000.0, 0.0, 65535.0)
-    pwm_per_m_s2: float = bounded(2200.0, 1.0, 1e6, "thrust slope about hover")
-    kp_yaw_deg_s_deg: float = bounded(2.0, 0.0, 50.0)
-    max_angle_deg: float = bounded(20.0, 1.0, 60.0)
-    max_yawrate_deg_s: float = bounded(90.0, 0.0, 720.0)
-    thrust_min_pwm: float = bounded(20000.0, 0.0, 65535.0)
-    thrust_max_pwm: float = bounded(60000.0, 0.0, 65535.0)
-    max_accel_m_s2: float = bounded(4.0, 0.1, 50.0)
 
 
 def lqr_gain(tau: float, q: tuple[float, float, float], r: float) -> np.ndarray:

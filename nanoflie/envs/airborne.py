@@ -26,8 +26,8 @@ from nanoflie.core.rng import RandomStreams
 from nanoflie.envs.options import EnvOptions, RandomizationOptions, StartOptions
 from nanoflie.flight.assemble import build_world
 from nanoflie.sim.crazyflie import SimCrazyflie
+from nanoflie.sim.options import WorldOptions
 from nanoflie.sim.power import pwm_for_thrust, resolve_motors
-from nanoflie.sim.world import WorldOptions
 
 
 @dataclass(frozen=True, slots=True)

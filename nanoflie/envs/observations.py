@@ -21,7 +21,8 @@ from gymnasium import spaces
 
 from nanoflie.core.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.core.jit import njit
-from nanoflie.sim.mocap import MocapOptions, MocapSource
+from nanoflie.sim.mocap import MocapSource
+from nanoflie.sim.options import MocapOptions
 
 GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)  # MPU-6050 at +/-2000 deg/s
 ACC_FULL_SCALE_M_S2 = 16.0 * GRAVITY_M_S2  # MPU-6050 at +/-16 g

@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from nanoflie.core.config import bounded, from_dict
-from nanoflie.sim.crazyflie import VehicleOptions
-from nanoflie.sim.mocap import MocapOptions
+from nanoflie.sim.options import MocapOptions, VehicleOptions
 
 ActionLevel = Literal["setpoint", "rates", "motors"]
 ObservationSource = Literal["ideal", "mocap"]

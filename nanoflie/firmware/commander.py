@@ -12,21 +12,16 @@ the yaw rate: the user's +yawrate is clockwise, the stabiliser's is counter-cloc
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from nanoflie.core.messages import Setpoint
+from nanoflie.firmware.options import CommanderOptions
 from nanoflie.firmware.stabilizer import AttitudeCommand
 
 THRUST_MIN = 1000
 THRUST_MAX = 60000
 
 
-@dataclass(frozen=True)
-class CommanderOptions:
-    stabilize_timeout_s: float = 0.5
-    shutdown_timeout_s: float = 2.0
 
 
 _WATCHDOG = ("inactive", "active", "levelled", "shutdown")

@@ -19,6 +19,7 @@ import numpy as np
 
 from nanoflie.core.constants import DEG_PER_RAD, RAD_PER_DEG
 from nanoflie.core.jit import array_property, njit
+from nanoflie.firmware.options import GyroBiasOptions
 
 
 @dataclass(frozen=True)
@@ -146,10 +147,6 @@ def mahony_euler(s: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-@dataclass(frozen=True)
-class GyroBiasOptions:
-    window: int = 128
-    max_variance_deg2_s2: float = 0.05  # per axis, over the window
 
 
 class GyroBiasCalibrator:

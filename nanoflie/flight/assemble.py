@@ -16,8 +16,9 @@ from typing import TYPE_CHECKING, Any
 
 from nanoflie.core.errors import ScenarioError
 from nanoflie.core.rng import RandomStreams
-from nanoflie.sim.crazyflie import SimCrazyflie, VehicleOptions
-from nanoflie.sim.world import World, WorldOptions
+from nanoflie.sim.crazyflie import SimCrazyflie
+from nanoflie.sim.options import VehicleOptions, WorldOptions
+from nanoflie.sim.world import World
 
 if TYPE_CHECKING:
     from nanoflie.scenario import Scenario
@@ -40,9 +41,9 @@ def build_world(
     each of these positions instead (a swarm); the World returned names the first, and
     ``World.for_vehicle`` the others.
     """
-    from nanoflie import models  # dm_control's mjcf: imported when a world is built
+    from nanoflie.models.world import build_world, vehicle_prefixes
 
-    root = models.build_world(
+    root = build_world(
         vehicle.model,
         world.room,
         start_pos=world.start_p,
@@ -50,7 +51,7 @@ def build_world(
         timestep=world.physics_dt,
         starts=starts,
     )
-    prefixes = models.vehicle_prefixes(1 if starts is None else len(starts))
+    prefixes = vehicle_prefixes(1 if starts is None else len(starts))
     if prepare is not None:
         prepare(root)
     mo = vehicle.motors
@@ -113,7 +114,7 @@ def build_swarm(
         return [build_vehicle(one, scenario_world(one, factory), streams[0])]
     prepare = getattr(factory, "prepare_mjcf", None)
     world = build_world(sc.vehicle, sc.world, partial(prepare, sc) if prepare else None, starts)
-    from nanoflie.models import vehicle_prefixes
+    from nanoflie.models.world import vehicle_prefixes
 
     views = [world] + [world.for_vehicle(p) for p in vehicle_prefixes(len(starts))[1:]]
     return [SimCrazyflie(w, sc.vehicle, rs) for w, rs in zip(views, streams, strict=True)]

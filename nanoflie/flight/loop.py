@@ -450,6 +450,6 @@ class FlightLoop:
 
 
 def _room_bounds(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    from nanoflie.models import room_bounds
+    from nanoflie.models.rooms import room_bounds
 
     return room_bounds(sc.world.room)

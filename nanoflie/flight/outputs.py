@@ -11,7 +11,7 @@ from nanoflie.analysis import figures
 from nanoflie.analysis.metrics import StepEvent, ate, hover_metrics, to_jsonable, waypoint_metrics
 from nanoflie.analysis.trajectory import Trajectory, write_tum
 from nanoflie.core.config import staged_dir
-from nanoflie.flight.sim import FlightResult
+from nanoflie.flight.loop import FlightResult
 
 
 def step_events(result: FlightResult) -> list[StepEvent]:

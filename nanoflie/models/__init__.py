@@ -10,32 +10,3 @@ sensors ``cf/gyro`` / ``cf/accel``, rotor sites ``cf/rotor1..4`` (M1 front-right
 M3 rear-left, M4 front-left), thrust actuators ``cf/thrust1..4`` (ctrl = N along the rotor
 axis), onboard camera ``cf/pal``, world cameras ``chase`` and ``overview``.
 """
-
-from nanoflie.models.rooms import ROOMS, build_room, room_bounds, room_spec
-from nanoflie.models.specs import VEHICLES, VehicleSpec, vehicle_spec
-from nanoflie.models.vehicle import build_vehicle
-from nanoflie.models.world import (
-    WorldOptions,
-    build_world,
-    look_at_xyaxes,
-    vehicle_body_name,
-    vehicle_prefixes,
-    vehicle_rest_height,
-)
-
-__all__ = [
-    "ROOMS",
-    "VEHICLES",
-    "VehicleSpec",
-    "WorldOptions",
-    "build_room",
-    "build_vehicle",
-    "build_world",
-    "look_at_xyaxes",
-    "room_bounds",
-    "room_spec",
-    "vehicle_body_name",
-    "vehicle_prefixes",
-    "vehicle_rest_height",
-    "vehicle_spec",
-]

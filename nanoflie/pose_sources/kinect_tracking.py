@@ -18,7 +18,8 @@ import numpy as np
 
 from nanoflie.core.errors import ScenarioError
 from nanoflie.core.messages import Attitude, DepthFrame, ImuSample, PoseEstimate
-from nanoflie.estimation.kinect.tracker import KinectTracker, KinectTrackerOptions
+from nanoflie.estimation.kinect.options import KinectTrackerOptions
+from nanoflie.estimation.kinect.tracker import KinectTracker
 from nanoflie.scenario.kinect_source import KinectSourceOptions, scaled_intrinsics
 from nanoflie.sim.sensors.kinect import kinect_mount
 

@@ -24,7 +24,8 @@ from nanoflie.pose_sources.kinect_world import CAMERA, clutter_mocap_ids, track_
 from nanoflie.pose_sources.streams import SourceStreams
 from nanoflie.pose_sources.truth_log import TruthFn
 from nanoflie.scenario.kinect_source import KinectSourceOptions, kinect_rig_options
-from nanoflie.sim.mocap import MocapOptions, MocapSource
+from nanoflie.sim.mocap import MocapSource
+from nanoflie.sim.options import MocapOptions
 from nanoflie.sim.sensors.kinect import KinectRig
 
 if TYPE_CHECKING:

@@ -53,7 +53,7 @@ def _drawn_trajectory_figures(run: RunFolder) -> dict[str, bytes]:
 
     from nanoflie.analysis import figures
     from nanoflie.analysis.trajectory import read_tum
-    from nanoflie.flight.sim import Timeline
+    from nanoflie.flight.mission import Timeline
 
     gt_path = run.path / "ground_truth.tum"
     if run.scenario is None or not gt_path.is_file():

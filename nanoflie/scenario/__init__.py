@@ -15,15 +15,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-from nanoflie.control.position import ThesisPidOptions
-from nanoflie.control.predictive import PredictiveOptions
+from nanoflie.control.options import PredictiveOptions, ThesisPidOptions
 from nanoflie.core.config import bounded, from_dict, load_yaml, read_yaml_file, set_path, short_repr
 from nanoflie.core.errors import ScenarioError
 from nanoflie.scenario.kinect_source import KinectSourceOptions
 from nanoflie.scenario.vislam_source import VislamSourceOptions
-from nanoflie.sim.crazyflie import VehicleOptions
-from nanoflie.sim.mocap import MocapOptions
-from nanoflie.sim.world import WorldOptions
+from nanoflie.sim.options import MocapOptions, VehicleOptions, WorldOptions
 
 
 @dataclass(frozen=True)
@@ -280,7 +277,7 @@ def _payload_fits_the_model(sc: Scenario, file: str | None) -> None:
 
 
 def _mission_inside_the_room(sc: Scenario, file: str | None) -> None:
-    from nanoflie.models import room_bounds
+    from nanoflie.models.rooms import room_bounds
 
     lo, hi = (tuple(float(v) for v in b) for b in room_bounds(sc.world.room))
     space = (

@@ -13,8 +13,8 @@ from typing import Literal
 from nanoflie.core.config import bounded
 from nanoflie.core.errors import ScenarioError
 from nanoflie.core.geometry.kinect_intrinsics import KinectIntrinsics
-from nanoflie.estimation.kinect.tracker import KinectTrackerOptions
-from nanoflie.sim.sensors.kinect import KinectNoiseOptions, KinectRigOptions
+from nanoflie.estimation.kinect.options import KinectTrackerOptions
+from nanoflie.sim.sensors.options import KinectNoiseOptions, KinectRigOptions
 
 Mode = Literal["raw", "filtered", "both"]
 Control = Literal["raw", "filtered", "truth"]

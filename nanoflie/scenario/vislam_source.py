@@ -7,7 +7,7 @@ from typing import Literal
 
 from nanoflie.core.config import bounded
 from nanoflie.estimation.vislam.manager import SlamOptions
-from nanoflie.sim.sensors.pal import PalCameraOptions
+from nanoflie.sim.sensors.options import PalCameraOptions
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,8 @@ from nanoflie.hardware.mocap import MOCAP_PORT_OFFSET, encode_sample
 from nanoflie.scenario import Scenario
 from nanoflie.serve.sensors import ServeSensors
 from nanoflie.serve.sim_bridge import SimFirmwareBridge
-from nanoflie.sim.mocap import MocapOptions, MocapSource
+from nanoflie.sim.mocap import MocapSource
+from nanoflie.sim.options import MocapOptions
 from nanoflie.wire.side_streams import PORT_OFFSETS, side_ports
 
 logger = logging.getLogger(__name__)

@@ -399,7 +399,7 @@ class ServeSensors:
 
     def _tick_depth(self, t: float) -> None:
         o = self._kinect
-        from nanoflie.pose_sources.kinect import track_position
+        from nanoflie.pose_sources.kinect_world import track_position
 
         data = self.vehicle.data
         for obj, mid in zip(o.clutter, self._clutter, strict=True):

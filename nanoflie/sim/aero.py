@@ -14,37 +14,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.jit import array_property, njit
-
-
-@dataclass(frozen=True)
-class AeroOptions:
-    rotor_drag: bool = True
-    drag_k_xy: float = 9.1785e-7
-    drag_k_z: float = 10.311e-7
-    ground_effect: bool = True
-    rotor_radius_m: float = bounded(0.0225, 0.001, 0.2)
-    ground_effect_max_gain: float = bounded(1.6, 1.0, 3.0)
-
-
-@dataclass(frozen=True)
-class DisturbanceOptions:
-    enabled: bool = True
-    turbulence_std_m_s: float = bounded(0.12, 0.0, 5.0, "per-axis horizontal wind std")
-    turbulence_z_ratio: float = bounded(0.3, 0.0, 2.0, "vertical wind std / horizontal")
-    turbulence_tau_s: float = bounded(1.5, 0.01, 60.0, "wind correlation time")
-    gust_rate_hz: float = bounded(0.05, 0.0, 10.0)
-    gust_speed_m_s: float = bounded(0.6, 0.0, 10.0)
-    gust_duration_s: float = bounded(0.8, 0.01, 10.0)
-    body_drag_n_per_m_s: float = bounded(0.004, 0.0, 1.0, "linear airframe drag")
-    torque_std_nm: float = bounded(2.0e-6, 0.0, 1e-3, "random torque from recirculation")
-    torque_tau_s: float = bounded(0.2, 0.01, 10.0)
+from nanoflie.sim.options import AeroOptions, DisturbanceOptions
 
 
 def ground_effect_gain(height_m: float, opts: AeroOptions) -> float:

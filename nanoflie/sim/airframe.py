@@ -28,7 +28,7 @@ from nanoflie.sim.power import Battery, resolve_motors
 from nanoflie.sim.world import ContactGate, World
 
 if TYPE_CHECKING:
-    from nanoflie.sim.crazyflie import VehicleOptions
+    from nanoflie.sim.options import VehicleOptions
 
 # M1 and M3 spin CCW (reaction torque CW, -z); M2 and M4 spin CW. The model's thrust actuators
 # carry the same yaw gear (nanoflie.models.specs.yaw_gear); it is set again here from the options.

@@ -19,9 +19,7 @@ above real time (``nanoflie bench physics``).
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
 from time import perf_counter as _perf_counter
-from typing import Literal
 
 import mujoco
 import numpy as np
@@ -29,20 +27,17 @@ import numpy as np
 from nanoflie.core.messages import Baro, MotorOutput, Setpoint
 from nanoflie.core.rng import RandomStreams
 from nanoflie.firmware.cf2.stack import Cf2Stack
-from nanoflie.firmware.commander import CommanderOptions
-from nanoflie.firmware.mahony import GyroBiasOptions
 from nanoflie.firmware.stabilizer import get_profile
-from nanoflie.sim.aero import AeroOptions, DisturbanceOptions
 from nanoflie.sim.airframe import YAW_SIGN, Airframe, TruthState
 from nanoflie.sim.fast_step import FastStepper
-from nanoflie.sim.link import LinkOptions
-from nanoflie.sim.mocap import MocapOptions
 from nanoflie.sim.onboard import COMMAND_MODES, CommandMode, OnboardFirmware
 from nanoflie.sim.onboard_cf2 import Cf2OnboardFirmware, MocapBridge
-from nanoflie.sim.power import BatteryOptions, MotorOptions
-from nanoflie.sim.radio import Radio, TelemetryOptions
-from nanoflie.sim.sensors.baro import BaroOptions, vehicle_barometer
-from nanoflie.sim.sensors.imu import ImuOptions
+from nanoflie.sim.options import (
+    TelemetryOptions,
+    VehicleOptions,
+)
+from nanoflie.sim.radio import Radio
+from nanoflie.sim.sensors.baro import vehicle_barometer
 from nanoflie.sim.world import World
 
 __all__ = [
@@ -55,35 +50,6 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class VehicleOptions:
-    model: Literal["crazyflie1_camera", "crazyflie21"] = "crazyflie1_camera"
-    firmware: Literal["cf1_2014", "cf2"] = "cf1_2014"
-    camera_powered: bool = True
-    regulator: bool = True
-    payload: bool = True  # crazyflie1_camera only: False flies the bare 18.46 g Crazyflie
-    motors: MotorOptions = field(default_factory=MotorOptions)
-    battery: BatteryOptions = field(default_factory=BatteryOptions)
-    aero: AeroOptions = field(default_factory=AeroOptions)
-    disturbance: DisturbanceOptions = field(default_factory=DisturbanceOptions)
-    imu: ImuOptions = field(default_factory=ImuOptions)
-    baro: BaroOptions = field(default_factory=BaroOptions)
-    commander: CommanderOptions = field(default_factory=CommanderOptions)
-    gyro_bias: GyroBiasOptions = field(default_factory=GyroBiasOptions)
-    telemetry: TelemetryOptions = field(default_factory=TelemetryOptions)
-    link: LinkOptions = field(default_factory=LinkOptions)
-    extpos_from_mocap: bool = field(
-        default=False,
-        metadata={"doc": "cf2 only: the vehicle's own mocap feeds the onboard Kalman (extpos)"},
-    )
-    extpos_mocap: MocapOptions = field(default_factory=MocapOptions)
-
-    def __post_init__(self) -> None:
-        if self.extpos_from_mocap and self.firmware != "cf2":
-            raise ValueError(
-                "vehicle.extpos_from_mocap needs vehicle.firmware: cf2 (the cf1_2014 "
-                f"firmware has no external-position input), got {self.firmware!r}"
-            )
 
 
 class SimCrazyflie:

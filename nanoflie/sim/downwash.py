@@ -93,7 +93,7 @@ class Downwash:
     """
 
     def __init__(self, vehicles: Sequence, options: DownwashOptions | None = None):
-        from nanoflie.models import vehicle_spec
+        from nanoflie.models.specs import vehicle_spec
 
         self.options = options or DownwashOptions()
         self.vehicles = list(vehicles)

@@ -7,25 +7,15 @@ downlink the radio queues and the delay rises towards 38 ms. Packets keep their 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 from typing import Generic, TypeVar
 
 import numpy as np
 
-from nanoflie.core.config import bounded
+from nanoflie.sim.options import LinkOptions
 
 T = TypeVar("T")
 
 
-@dataclass(frozen=True)
-class LinkOptions:
-    latency_mean_s: float = bounded(0.0064, 0.0, 1.0)
-    latency_std_s: float = bounded(0.0022, 0.0, 1.0)
-    latency_min_s: float = bounded(0.001, 0.0, 1.0)
-    loss: float = bounded(0.0, 0.0, 1.0, "probability a packet is lost")
-    throughput_cap_b_s: float = bounded(5900.0, 100.0, 1e6, "downlink bytes/s before queueing")
-    congested_latency_s: float = bounded(0.038, 0.0, 1.0)
-    packet_overhead_b: int = bounded(2, 0, 64, "header + ack bytes per packet")
 
 
 #: Draws per block: 2048 normals (the delay), then 2048 uniforms (the loss).

@@ -4,24 +4,11 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.messages import PoseEstimate
-
-
-@dataclass(frozen=True)
-class MocapOptions:
-    rate_hz: float = bounded(100.0, 1.0, 1000.0)
-    lag_s: float = bounded(0.003, 0.0, 2.0, "measurement to arrival")
-    lag_jitter_s: float = bounded(0.0, 0.0, 0.5)
-    noise_std_m: float = bounded(0.003, 0.0, 1.0, "per-axis Gaussian position noise")
-    noise_yaw_deg: float = bounded(0.2, 0.0, 45.0)
-    dropout: float = bounded(0.0, 0.0, 1.0, "probability a sample is lost")
-    # Windows [t0, t1) of flight time with no samples at all (the markers occluded).
-    outages_s: tuple[tuple[float, float], ...] = ()
+from nanoflie.sim.options import MocapOptions
 
 
 class MocapSource:

@@ -28,13 +28,9 @@ import numpy as np
 from nanoflie.core.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.core.messages import Attitude, ImuSample
 from nanoflie.core.rng import RandomStreams
-from nanoflie.firmware.commander import Commander, CommanderOptions
-from nanoflie.firmware.mahony import (
-    GyroBiasCalibrator,
-    GyroBiasOptions,
-    MahonyFilter,
-    MahonyOptions,
-)
+from nanoflie.firmware.commander import Commander
+from nanoflie.firmware.mahony import GyroBiasCalibrator, MahonyFilter, MahonyOptions
+from nanoflie.firmware.options import CommanderOptions, GyroBiasOptions
 from nanoflie.firmware.stabilizer import AttitudeRateController, FirmwareProfile
 from nanoflie.sim.onboard_tick import (
     INV_G,
@@ -56,7 +52,8 @@ from nanoflie.sim.onboard_tick import (
     motors_kernel,
     onboard_tick,
 )
-from nanoflie.sim.sensors.imu import ImuNoise, ImuOptions
+from nanoflie.sim.sensors.imu import ImuNoise
+from nanoflie.sim.sensors.options import ImuOptions
 
 if TYPE_CHECKING:
     from nanoflie.sim.airframe import Airframe

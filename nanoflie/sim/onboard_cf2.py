@@ -28,14 +28,15 @@ from nanoflie.core.messages import Attitude
 from nanoflie.core.rng import RandomStreams
 from nanoflie.firmware.cf2.baro_driver import SENSORS_READ_BARO_HZ, scale_baro
 from nanoflie.firmware.cf2.stack import Cf2Stack
-from nanoflie.firmware.commander import Commander, CommanderOptions
-from nanoflie.firmware.mahony import GyroBiasOptions
+from nanoflie.firmware.commander import Commander
+from nanoflie.firmware.options import CommanderOptions, GyroBiasOptions
 from nanoflie.firmware.stabilizer import FirmwareProfile
-from nanoflie.sim.mocap import MocapOptions, MocapSource
+from nanoflie.sim.mocap import MocapSource
 from nanoflie.sim.onboard import OnboardFirmware
 from nanoflie.sim.onboard_tick import V_EULER, V_THRUST, V_VBAT
+from nanoflie.sim.options import MocapOptions
 from nanoflie.sim.sensors.baro import Ms5611
-from nanoflie.sim.sensors.imu import ImuOptions
+from nanoflie.sim.sensors.options import ImuOptions
 
 if TYPE_CHECKING:
     from nanoflie.sim.airframe import Airframe

@@ -23,42 +23,21 @@ plus the electronics and, when powered, the camera and transmitter.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Literal
+from dataclasses import replace
 
 import numpy as np
 
-from nanoflie.core.config import bounded
-from nanoflie.models.specs import YAW_TORQUE_PER_THRUST_M
+from nanoflie.sim.options import BatteryOptions, MotorOptions
 
 PWM_FULL = 65535.0
 
 FOERSTER_PWM_POLY: tuple[float, float, float] = (5.48456e-4, 1.032633e-6, 2.130295e-11)
 """Förster 2015, per-motor static thrust in N: c0 + c1 PWM + c2 PWM^2 (PWM 0..65535)."""
 
-CurveName = Literal["vehicle", "cubic", "foerster2015"]
 VEHICLE_CURVES: dict[str, str] = {"crazyflie1_camera": "cubic", "crazyflie21": "foerster2015"}
 """The calibration each vehicle model flies with when ``MotorOptions.curve`` is ``vehicle``."""
 
 
-@dataclass(frozen=True)
-class MotorOptions:
-    curve: CurveName = bounded(
-        "vehicle",
-        doc="thrust calibration; vehicle: crazyflie1_camera cubic, crazyflie21 foerster2015",
-    )
-    thrust_poly: tuple[float, float, float, float] = (-0.014831, 0.047245, -0.018474, 0.005961)
-    thrust_scale: float = bounded(0.42, 0.05, 5.0, "multiplies the CF2 legacy-prop curve")
-    foerster_vref_v: float = bounded(3.8, 3.0, 4.3, "battery voltage at which Förster's fit holds")
-    lag: bool = True
-    time_constant_s: float = bounded(0.072, 0.001, 1.0, "first-order motor lag (arXiv 2404.07837)")
-    torque_per_thrust_m: float = bounded(
-        YAW_TORQUE_PER_THRUST_M, 0.0, 0.05, "yaw torque / thrust (Förster)"
-    )
-    imbalance: bool = True
-    imbalance_std: float = bounded(0.015, 0.0, 0.2, "relative std of per-motor thrust gain")
-    omega_per_pwm: float = 0.04076521  # rad/s per PWM count (Förster 2015)
-    omega_offset: float = 380.8359  # rad/s
 
 
 def foerster_poly(vref_v: float) -> tuple[float, float, float, float]:
@@ -121,17 +100,6 @@ _OCV_SOC = (0.0, 0.05, 0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80, 0.90, 1.0
 _OCV_V = (3.27, 3.50, 3.61, 3.69, 3.73, 3.77, 3.80, 3.84, 3.89, 3.96, 4.06, 4.18)
 
 
-@dataclass(frozen=True)
-class BatteryOptions:
-    discharge: bool = True
-    capacity_mah: float = bounded(170.0, 1.0, 10000.0)
-    initial_soc: float = bounded(1.0, 0.0, 1.0)
-    internal_resistance_ohm: float = bounded(0.10, 0.0, 5.0)
-    electronics_current_a: float = bounded(0.06, 0.0, 5.0, "MCU, radio, sensors")
-    camera_current_a: float = bounded(0.45, 0.0, 5.0, "camera + 5.8 GHz transmitter")
-    motor_power_coeff: float = bounded(78.0, 0.0, 1000.0, "electrical W per rotor per N^1.5")
-    low_v: float = 3.2
-    critical_v: float = 3.0
 
 
 def ocv(soc: float) -> float:

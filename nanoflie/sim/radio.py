@@ -9,14 +9,13 @@ schedule puts on the air set the link load, and so the latency, of both directio
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.messages import Setpoint
 from nanoflie.core.rng import RandomStreams
-from nanoflie.sim.link import DelayLine, LinkOptions
+from nanoflie.sim.link import DelayLine
+from nanoflie.sim.options import LinkOptions, TelemetryOptions
 
 #: Payload bytes of one telemetry message of each kind (a 4-byte timestamp and the values).
 TELEMETRY_BYTES: dict[str, int] = {
@@ -32,12 +31,6 @@ TelemetrySource = Callable[[float], object | None]
 TELEMETRY_KINDS = ("attitude", "imu", "baro", "battery")
 
 
-@dataclass(frozen=True)
-class TelemetryOptions:
-    attitude_hz: float = bounded(100.0, 0.0, 500.0)
-    imu_hz: float = bounded(100.0, 0.0, 500.0)
-    baro_hz: float = bounded(0.0, 0.0, 100.0, "0 until the barometer model is enabled")
-    battery_hz: float = bounded(10.0, 0.0, 100.0)
 
 
 class Radio:

@@ -65,8 +65,9 @@ def render_sequence(seed: int, options: SequenceOptions | None = None,
     """Render the sequence with the PAL camera of ``crazyflie1_camera`` in ``options.room``."""
     import mujoco
 
-    from nanoflie.models import build_world
-    from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions
+    from nanoflie.models.world import build_world
+    from nanoflie.sim.sensors.options import PalCameraOptions
+    from nanoflie.sim.sensors.pal import PalCamera
 
     o = options or SequenceOptions()
     rng = np.random.default_rng(seed)

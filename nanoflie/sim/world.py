@@ -9,30 +9,11 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Literal
 
 import mujoco
 import numpy as np
 
-from nanoflie.core.config import bounded
-
-
-@dataclass(frozen=True)
-class WorldOptions:
-    room: Literal["mocap_lab", "office"] = "mocap_lab"
-    physics_dt: float = bounded(0.002, 0.0005, 0.004, "must divide the firmware rate loop")
-    start_p: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    start_yaw_deg: float = bounded(0.0, -180.0, 180.0)
-    extras: tuple[str, ...] = field(default_factory=tuple)  # e.g. ("kinect_ceiling",)
-    contact_gate: bool = True  # skip collision detection while nothing is within reach
-    physics: Literal["mujoco", "freeflight"] = field(
-        default="mujoco",
-        metadata={
-            "doc": "freeflight: while the contact gate has contacts off, firmware, aero and a "
-            "compiled rigid-body step run in one call per host interval (MuJoCo to rounding)"
-        },
-    )
+from nanoflie.sim.options import WorldOptions
 
 
 def _set_motor_lag(mjcf_root, time_constant_s: float) -> None:
@@ -54,12 +35,13 @@ class World:
         motor_time_constant_s: float | None = None,
         prefix: str | None = None,
     ):
-        from nanoflie import models
+        from nanoflie.models.rooms import room_bounds
+        from nanoflie.models.world import build_world, vehicle_body_name
 
         self.options = options
-        self.prefix = prefix or models.vehicle_body_name()  # the vehicle's names: cf/..., cf0/...
+        self.prefix = prefix or vehicle_body_name()  # the vehicle's names: cf/..., cf0/...
         if mjcf_root is None:
-            mjcf_root = models.build_world(
+            mjcf_root = build_world(
                 vehicle_model,
                 options.room,
                 start_pos=options.start_p,
@@ -81,7 +63,7 @@ class World:
         self.cache: dict = {}
         self._index_vehicle(self.prefix)
         self._measure_rotors()
-        self.bounds_lo, self.bounds_hi = models.room_bounds(options.room)
+        self.bounds_lo, self.bounds_hi = room_bounds(options.room)
 
     def sync(self) -> None:
         """Bring ``data``'s derived quantities up to date before reading them (rendering)."""

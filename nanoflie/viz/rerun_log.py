@@ -174,7 +174,7 @@ class RerunObserver(FlightObserver):
 
     # -- static scene ----------------------------------------------------------------------
     def _log_room(self) -> None:
-        from nanoflie.models import room_bounds, room_spec
+        from nanoflie.models.rooms import room_bounds, room_spec
 
         rr, rec = self.rr, self.rec
         name = self.sc.world.room

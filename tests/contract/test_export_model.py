@@ -7,7 +7,8 @@ import pytest
 from nanoflie.commands.cli import main
 from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.models.specs import MOTOR_SPIN, vehicle_spec
-from nanoflie.sim.power import MotorOptions, motor_thrust_n, pwm_for_thrust, resolve_motors
+from nanoflie.sim.options import MotorOptions
+from nanoflie.sim.power import motor_thrust_n, pwm_for_thrust, resolve_motors
 
 
 @pytest.fixture(scope="module")

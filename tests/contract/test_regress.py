@@ -7,7 +7,7 @@ import pytest
 
 from nanoflie.commands.cli import main
 from nanoflie.commands.regress import DEFAULT_TOLERANCES, SUITES, compare, entry_metrics, flatten
-from nanoflie.control.position import ThesisPidOptions
+from nanoflie.control.options import ThesisPidOptions
 
 SPEC = {"scenario": "s", "overrides": [], "seeds": [0], "duration_s": None}
 

@@ -22,7 +22,7 @@ from nanoflie.core.messages import Baro, CameraFrame  # noqa: E402
 from nanoflie.estimation.kinect.detector import Detection, DetectionResult  # noqa: E402
 from nanoflie.flight.sim import fly  # noqa: E402
 from nanoflie.scenario import load_scenario  # noqa: E402
-from nanoflie.viz import RerunOptions, rerun_observer  # noqa: E402
+from nanoflie.viz.rerun_log import RerunOptions, rerun_observer  # noqa: E402
 
 SHORT_HOVER = [
     "mission.takeoff.settle_s=1.0",

@@ -25,8 +25,7 @@ from nanoflie.scenario import (
     list_scenarios,
     load_scenario,
 )
-from nanoflie.sim.crazyflie import VehicleOptions
-from nanoflie.sim.world import WorldOptions
+from nanoflie.sim.options import VehicleOptions, WorldOptions
 
 
 @pytest.mark.parametrize("name", list_scenarios())

@@ -7,7 +7,7 @@ import pytest
 from nanoflie.commands.cli import main
 from nanoflie.core.errors import ScenarioError
 from nanoflie.scenario import load_scenario
-from nanoflie.sim.sensors.baro import BaroOptions
+from nanoflie.sim.sensors.options import BaroOptions
 
 
 @pytest.mark.parametrize(

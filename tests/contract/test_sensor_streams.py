@@ -129,7 +129,8 @@ def test_served_depth_matches_a_direct_render():
     from nanoflie.flight.assemble import build_vehicle as assemble_vehicle
     from nanoflie.flight.assemble import scenario_world
     from nanoflie.pose_sources import source_factory
-    from nanoflie.serve.sensors import KINECT_CAMERA, kinect_rig_options
+    from nanoflie.scenario.kinect_source import kinect_rig_options
+    from nanoflie.serve.sensors import KINECT_CAMERA
     from nanoflie.sim.sensors.kinect import KinectRig
 
     sc = load_scenario("hover_kinect", ["pose_source.kinect.add_noise=false"])

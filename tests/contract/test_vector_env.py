@@ -89,8 +89,10 @@ def test_random_windows_draw_what_the_vehicle_draws():
     from dataclasses import replace
 
     from nanoflie.envs.vector_streams import DisturbanceWindows, ImuWindows
-    from nanoflie.sim.aero import Disturbance, DisturbanceOptions
-    from nanoflie.sim.sensors.imu import ImuNoise, ImuOptions
+    from nanoflie.sim.aero import Disturbance
+    from nanoflie.sim.options import DisturbanceOptions
+    from nanoflie.sim.sensors.imu import ImuNoise
+    from nanoflie.sim.sensors.options import ImuOptions
 
     # Frequent short gusts: the uniforms between the normal blocks matter; 9000 ticks cross
     # two of Disturbance's 4096-row blocks.

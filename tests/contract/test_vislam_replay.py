@@ -9,9 +9,9 @@ import json
 import pytest
 import yaml
 
+import nanoflie.commands.slam as offline
 from nanoflie.commands.record import EurocRecorder
 from nanoflie.flight.sim import fly
-import nanoflie.commands.slam as offline
 from nanoflie.scenario import load_scenario
 
 DURATION_S = 11.0  # the lift, the first map after it (start_s + min_wait_s) and a hover

@@ -8,18 +8,16 @@ import numpy as np
 import pytest
 
 from nanoflie.sim.sensors.baro import (
-    CONVERSION_S,
     PRESSURE_RMS_PA,
     TEMPERATURE_RMS_C,
-    BaroOptions,
     Ms5611,
     Weather,
-    WeatherOptions,
     altitude_asl_m,
     compensated_agl_m,
     make_barometers,
     pressure_at_asl_pa,
 )
+from nanoflie.sim.sensors.options import CONVERSION_S, BaroOptions, WeatherOptions
 
 CALM = WeatherOptions(drift_min_pa_min=0.0, drift_max_pa_min=0.0, steps_per_min=0.0,
                       temperature_drift_c_min=0.0)

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import yaml
 
+import nanoflie.commands.slam as offline
 from nanoflie.analysis.dataset import load_euroc
 from nanoflie.core.errors import ScenarioError
 from nanoflie.core.geometry.camera_models import EquidistantCamera
 from nanoflie.core.geometry.camera_yaml import load_camera_calibration
-import nanoflie.commands.slam as offline
 
 INTRINSICS = [190.5, 190.25, 254.75, 256.5]
 COEFFS = [0.0035, 0.0007, -0.002, 0.0002]

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from nanoflie.sim import aero
-from nanoflie.sim.aero import Disturbance, DisturbanceOptions
+from nanoflie.sim.aero import Disturbance
+from nanoflie.sim.options import DisturbanceOptions
 
 DT = 0.01
 OPTIONS = {

@@ -9,9 +9,11 @@ from scipy.spatial.transform import Rotation
 from nanoflie.core.config import from_dict
 from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.core.errors import ScenarioError
+from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1
 from nanoflie.core.messages import Attitude, DepthFrame, ImuSample
-from nanoflie.estimation.kinect import KINECT_V1, KinectTracker, KinectTrackerOptions
-from nanoflie.sim.sensors.kinect import apply_kinect_noise
+from nanoflie.estimation.kinect.options import KinectTrackerOptions
+from nanoflie.estimation.kinect.tracker import KinectTracker
+from nanoflie.sim.sensors.kinect_noise import apply_kinect_noise
 
 K = KINECT_V1
 VV, UU = np.mgrid[0 : K.height, 0 : K.width].astype(np.float64)

@@ -8,18 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nanoflie.core.errors import FrameError, ScenarioError
-from nanoflie.sim.sensors.kinect import (
-    KINECT_V1,
-    KinectNoiseOptions,
-    KinectRig,
-    KinectRigOptions,
-    add_kinect,
+from nanoflie.sim.sensors.kinect import KINECT_V1, KinectRig, add_kinect, kinect_mount
+from nanoflie.sim.sensors.kinect_noise import (
     apply_kinect_noise,
     from_uint16_mm,
-    kinect_mount,
     nguyen_axial_sigma_m,
     to_uint16_mm,
 )
+from nanoflie.sim.sensors.options import KinectNoiseOptions, KinectRigOptions
 
 H, W = KINECT_V1.height, KINECT_V1.width
 FB = KINECT_V1.fb_px_m

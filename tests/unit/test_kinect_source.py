@@ -7,17 +7,16 @@ import pytest
 
 from nanoflie.core.config import from_dict
 from nanoflie.core.errors import ScenarioError
+from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1
 from nanoflie.core.messages import DepthFrame
-from nanoflie.estimation.kinect import KINECT_V1, Detector, KinectTracker
-from nanoflie.pose_sources.kinect import (
-    KinectFlightSource,
-    scaled_intrinsics,
-    track_position,
-    tracker_options,
-)
+from nanoflie.estimation.kinect.detector import Detector
+from nanoflie.estimation.kinect.tracker import KinectTracker
+from nanoflie.pose_sources.kinect import KinectFlightSource
+from nanoflie.pose_sources.kinect_tracking import tracker_options
+from nanoflie.pose_sources.kinect_world import track_position
 from nanoflie.scenario import load_scenario
-from nanoflie.scenario.kinect_source import KinectSourceOptions
-from nanoflie.sim.sensors.kinect import apply_kinect_noise
+from nanoflie.scenario.kinect_source import KinectSourceOptions, scaled_intrinsics
+from nanoflie.sim.sensors.kinect_noise import apply_kinect_noise
 
 
 def _disk(z: np.ndarray, k, p_K: np.ndarray, r: float) -> np.ndarray:
@@ -94,10 +93,10 @@ def test_extrinsic_from_the_mount() -> None:
 def test_prepare_mjcf_adds_camera_marker_and_clutter() -> None:
     import mujoco
 
-    from nanoflie import models
+    from nanoflie.models.world import build_world
 
     sc = load_scenario("kinect_clutter", ["pose_source.kinect.marker.size_m=0.05"])
-    root = models.build_world(sc.vehicle.model, sc.world.room)
+    root = build_world(sc.vehicle.model, sc.world.room)
     KinectFlightSource.prepare_mjcf(sc, root)
     m = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "kinect") >= 0
@@ -137,7 +136,8 @@ def test_filter_rejects_a_blob_the_raw_detector_takes() -> None:
 
 
 def test_filter_gate_is_the_chi2_quantile() -> None:
-    from nanoflie.estimation.kinect import FilterOptions, PositionFilter
+    from nanoflie.estimation.kinect.filter import PositionFilter
+    from nanoflie.estimation.kinect.options import FilterOptions
 
     assert PositionFilter().gate == pytest.approx(16.2662, abs=1e-3)  # chi2(3) at 0.999
     assert PositionFilter(FilterOptions(gate_probability=0.5)).gate == pytest.approx(

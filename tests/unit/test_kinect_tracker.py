@@ -9,21 +9,20 @@ from hypothesis import strategies as st
 
 from nanoflie.core.config import from_dict
 from nanoflie.core.errors import ScenarioError
+from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1
 from nanoflie.core.messages import Attitude, DepthFrame
-from nanoflie.estimation.kinect import (
-    KINECT_V1,
-    BackgroundModel,
+from nanoflie.estimation.kinect.background import BackgroundModel
+from nanoflie.estimation.kinect.calibration import CalibrationError, estimate_extrinsic
+from nanoflie.estimation.kinect.detector import Detector
+from nanoflie.estimation.kinect.filter import PositionFilter
+from nanoflie.estimation.kinect.options import (
     BackgroundOptions,
-    Detector,
     DetectorOptions,
     FilterOptions,
-    KinectTracker,
     KinectTrackerOptions,
-    PositionFilter,
-    estimate_extrinsic,
 )
-from nanoflie.estimation.kinect.calibration import CalibrationError
-from nanoflie.sim.sensors.kinect import apply_kinect_noise
+from nanoflie.estimation.kinect.tracker import KinectTracker
+from nanoflie.sim.sensors.kinect_noise import apply_kinect_noise
 
 K = KINECT_V1
 H, W = K.height, K.width

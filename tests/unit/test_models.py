@@ -16,18 +16,10 @@ import pytest
 from dm_control import mjcf
 
 from nanoflie.core.constants import GRAVITY_M_S2
-from nanoflie.models import (
-    ROOMS,
-    VEHICLES,
-    build_room,
-    build_vehicle,
-    build_world,
-    look_at_xyaxes,
-    room_bounds,
-    vehicle_body_name,
-    vehicle_rest_height,
-    vehicle_spec,
-)
+from nanoflie.models.rooms import ROOMS, build_room, room_bounds
+from nanoflie.models.specs import VEHICLES, vehicle_spec
+from nanoflie.models.vehicle import build_vehicle
+from nanoflie.models.world import build_world, look_at_xyaxes, vehicle_body_name, vehicle_rest_height
 from nanoflie.models.specs import MOTOR_SPIN, YAW_TORQUE_PER_THRUST_M
 from nanoflie.models.textures import TextureRecipe, generate_rgb, texture_png
 
@@ -311,3 +303,11 @@ def test_renders_are_textured_and_show_self_occlusion(vehicle, room):
         assert own[: rows // 3].mean() > 0.03
         assert own[rows // 2:].mean() < 0.01
     assert own.mean() < 0.3  # most of the view is the room
+
+
+def test_the_options_geom_group_count_is_mujocos():
+    import mujoco
+
+    from nanoflie.sim.sensors.options import MJ_NGROUP
+
+    assert MJ_NGROUP == mujoco.mjNGROUP

@@ -13,23 +13,26 @@ import mujoco
 import numpy as np
 import pytest
 
-from nanoflie.sim.sensors.pal import PalCamera, PalCameraOptions, camera_point_C, clean_options
-from nanoflie.sim.sensors.pal_chain import (
+from nanoflie.sim.sensors.options import (
+    KINDS,
     BorderOptions,
+    CorruptionOptions,
     InterferenceOptions,
-    NoiseBank,
     NoiseOptions,
+    PalCameraOptions,
+    snr_to_sigma_dn,
+)
+from nanoflie.sim.sensors.pal import PalCamera, camera_point_C, clean_options
+from nanoflie.sim.sensors.pal_chain import (
+    NoiseBank,
     add_sensor_noise,
     apply_interference,
     border_mask,
-    snr_to_sigma_dn,
     weave,
 )
 from nanoflie.sim.sensors.pal_corruption import (
     BLUE_GREY,
-    KINDS,
     Corruption,
-    CorruptionOptions,
     apply_corruption,
     corruption_rate,
     draw_corruption,

@@ -3,14 +3,8 @@
 import numpy as np
 import pytest
 
-from nanoflie.sim.power import (
-    Battery,
-    BatteryOptions,
-    MotorOptions,
-    motor_thrust_n,
-    ocv,
-    pwm_for_thrust,
-)
+from nanoflie.sim.options import BatteryOptions, MotorOptions
+from nanoflie.sim.power import Battery, motor_thrust_n, ocv, pwm_for_thrust
 
 
 def test_thrust_curve_known_answer():

@@ -5,13 +5,8 @@ import pytest
 from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.models.specs import MOTOR_SPIN, vehicle_spec, yaw_gear
 from nanoflie.sim.airframe import YAW_SIGN
-from nanoflie.sim.power import (
-    FOERSTER_PWM_POLY,
-    MotorOptions,
-    motor_thrust_n,
-    pwm_for_thrust,
-    resolve_motors,
-)
+from nanoflie.sim.options import MotorOptions
+from nanoflie.sim.power import FOERSTER_PWM_POLY, motor_thrust_n, pwm_for_thrust, resolve_motors
 
 
 def _foerster(pwm: float) -> float:

@@ -150,10 +150,10 @@ EXCERPT = _data_root() / "euroc_v1_01_head"
 def test_gyro_gate_refuses_a_first_map_from_a_static_camera(gate_deg: float) -> None:
     """The EuRoC excerpt stands still; started level, the attitude prior turns while it
     converges and passes the disparity test. The gyro parallax gate alone refuses the map."""
+    import nanoflie.commands.slam as off
     from nanoflie.analysis.dataset import load_euroc
     from nanoflie.estimation.vislam.imu_init import imu_start
     from nanoflie.estimation.vislam.manager import VisualInertialSlam
-    import nanoflie.commands.slam as off
 
     ds = load_euroc(EXCERPT)
     opts = off._slam_options(ds, "scene_depth", "euroc")

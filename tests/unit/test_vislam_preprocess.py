@@ -11,7 +11,8 @@ from nanoflie.estimation.vislam.preprocess import (
     deinterlace,
     feature_mask,
 )
-from nanoflie.sim.sensors.pal_chain import BorderOptions, border_mask, weave
+from nanoflie.sim.sensors.options import BorderOptions
+from nanoflie.sim.sensors.pal_chain import border_mask, weave
 from nanoflie.sim.sensors.pal_corruption import Corruption, apply_corruption
 
 H, W = 576, 720

@@ -7,18 +7,10 @@ that never does stays "far" (anything valid in front of it is foreground).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.errors import FrameError
-
-
-@dataclass(frozen=True)
-class BackgroundOptions:
-    n_frames: int = bounded(60, 1, 1000, "frames in the ring buffer (2 s at 30 Hz)")
-    invalid_depth_m: float = bounded(10.0, 0.1, 1000.0, "inf, NaN and 0 read as this range")
+from nanoflie.estimation.kinect.options import BackgroundOptions
 
 
 def sanitize_depth(depth_m: np.ndarray, invalid_depth_m: float) -> np.ndarray:

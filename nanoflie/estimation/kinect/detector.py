@@ -17,37 +17,14 @@ the edge; ``radius_px`` is reported with that half pixel removed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.errors import FrameError
 from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1, KinectIntrinsics
-
-Selection = Literal["furthest_from_background", "nearest_camera", "nearest_previous"]
-
-
-@dataclass(frozen=True)
-class DetectorOptions:
-    """Segmentation and component filtering; sizes suit a Crazyflie with a paper marker."""
-
-    intrinsics: KinectIntrinsics = field(default_factory=KinectIntrinsics)
-    delta_min_m: float = bounded(0.10, 0.0, 5.0, "minimum distance in front of the background")
-    opening_px: int = bounded(3, 0, 15, "opening kernel size (0: none)")
-    min_radius_px: float = bounded(2.0, 0.5, 100.0, "stop at components thinner than this")
-    min_radius_m: float = bounded(0.01, 0.0, 1.0, "inscribed silhouette radius, metric")
-    max_radius_m: float = bounded(0.06, 0.0, 2.0)
-    min_depth_m: float = bounded(0.5, 0.0, 10.0)
-    max_depth_m: float = bounded(4.0, 0.1, 20.0, "beyond this the Kinect is unreliable (sec 7.2)")
-    depth_disk_px: float = bounded(3.0, 0.0, 50.0, "radius of the median-depth disk")
-    surface_to_centre_m: float = bounded(0.0, -0.5, 0.5, "push the point along the ray")
-    selection: Selection = "furthest_from_background"
-    downsample: int = bounded(2, 1, 4, "work on a mask reduced by this factor")
-    max_components: int = bounded(64, 1, 10000)
-    merge_distance_m: float = bounded(0.1, 0.0, 1.0, "merge parts closer than this (0: off)")
+from nanoflie.estimation.kinect.options import DetectorOptions, Selection
 
 
 @dataclass(frozen=True, slots=True)

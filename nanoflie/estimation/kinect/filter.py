@@ -14,28 +14,11 @@ prediction".
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from scipy.special import gammaincinv
 
-from nanoflie.core.config import bounded
-
-
-@dataclass(frozen=True)
-class FilterOptions:
-    accel_sigma_m_s2: float = bounded(4.0, 0.0, 100.0, "white acceleration (process) noise")
-    meas_sigma_m: float = bounded(0.02, 1e-4, 1.0, "position measurement noise, per axis")
-    init_velocity_sigma_m_s: float = bounded(1.0, 0.0, 100.0)
-    gate_probability: float = bounded(0.999, 0.5, 0.999999, "chi-square gate, 3 dof")
-    max_coast_s: float = bounded(0.3, 0.0, 10.0, "predict this long without updates, then lost")
-    output_lead_s: float = bounded(0.02, 0.0, 1.0, "predict past t_receive by the pipeline lag")
-    # ``cv``: the delivered pose is the filter's state at constant velocity; ``imu``: the
-    # filter's position at the last accepted frame, propagated with the onboard accelerometer
-    # to the newest IMU sample, then at the velocity of an IMU-driven filter (vislam.predict)
-    prediction: Literal["cv", "imu"] = "cv"
-    imu_accel_sigma_m_s2: float = bounded(1.0, 1e-3, 100.0, "imu: accelerometer + tilt error")
-    imu_gate_m: float = bounded(0.3, 0.0, 10.0, "imu: a larger innovation rebases its filter")
+from nanoflie.estimation.kinect.options import FilterOptions
 
 
 @dataclass(frozen=True, slots=True)

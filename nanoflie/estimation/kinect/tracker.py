@@ -26,59 +26,27 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
-from nanoflie.core.config import bounded, to_dict
+from nanoflie.core.config import to_dict
 from nanoflie.core.constants import GRAVITY_M_S2
-from nanoflie.core.errors import FrameError, ScenarioError
+from nanoflie.core.errors import FrameError
 from nanoflie.core.geometry.rotation import quat_mul, quat_to_R, slerp
 from nanoflie.core.messages import Attitude, DepthFrame, ImuSample, PoseEstimate
-from nanoflie.estimation.kinect.background import BackgroundModel, BackgroundOptions
-from nanoflie.estimation.kinect.detector import DetectionResult, Detector, DetectorOptions
-from nanoflie.estimation.kinect.filter import FilterOptions, PositionFilter
+from nanoflie.estimation.kinect.background import BackgroundModel
+from nanoflie.estimation.kinect.detector import DetectionResult, Detector
+from nanoflie.estimation.kinect.filter import PositionFilter
+from nanoflie.estimation.kinect.options import (
+    KinectTrackerOptions,
+)
 from nanoflie.estimation.vislam.predict import PosePredictor
 
 log = logging.getLogger(__name__)
 
 # Ceiling mount at (0, 0, 2.5) looking down: K x = W x, K y = -W y, K z = -W z (row-major).
-CEILING_T_KtoW = (1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 2.5, 0.0, 0.0, 0.0, 1.0)
 
 
-@dataclass(frozen=True)
-class KinectTrackerOptions:
-    background: BackgroundOptions = field(default_factory=BackgroundOptions)
-    detector: DetectorOptions = field(default_factory=DetectorOptions)
-    filter: FilterOptions = field(default_factory=FilterOptions)
-    T_KtoW: tuple[float, ...] = CEILING_T_KtoW  # 16 values, row-major; p_W = T [p_K, 1]
-    mode: Literal["raw", "filtered", "both"] = "filtered"
-    imu_yaw_offset_deg: float = bounded(0.0, -180.0, 180.0, "IMU yaw to world yaw")
-    attitude_buffer: int = bounded(64, 2, 10000, "attitude samples kept for interpolation")
-
-    def __post_init__(self) -> None:
-        T = np.asarray(self.T_KtoW, float)
-        if T.size != 16:
-            raise ScenarioError(
-                f"T_KtoW needs 16 values (a row-major 4x4), got {T.size}", key="kinect.T_KtoW"
-            )
-        T = T.reshape(4, 4)
-        R = T[:3, :3]
-        if not (
-            np.allclose(R @ R.T, np.eye(3), atol=1e-6)
-            and np.linalg.det(R) > 0
-            and np.allclose(T[3], [0, 0, 0, 1])
-        ):
-            raise ScenarioError(
-                "T_KtoW is not a rigid transform (rotation block must be "
-                "orthonormal with det +1, last row 0 0 0 1)",
-                key="kinect.T_KtoW",
-            )
-
-    @property
-    def T_KtoW_matrix(self) -> np.ndarray:
-        return np.asarray(self.T_KtoW, float).reshape(4, 4)
 
 
 class KinectTracker:

@@ -21,29 +21,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.core.messages import Baro
+from nanoflie.sim.sensors.options import (
+    P_STANDARD_PA,
+    BaroOptions,
+    WeatherOptions,
+)
 
 if TYPE_CHECKING:
     from nanoflie.sim.crazyflie import SimCrazyflie
 
-P_STANDARD_PA = 101325.0  # 760 mmHg, p0 of eq. 6.8
 ASL_SCALE_M = 44330.76923
 ASL_EXPONENT = 0.190263
 
-Osr = Literal[256, 512, 1024, 2048, 4096]
 PRESSURE_RMS_PA: dict[int, float] = {256: 6.5, 512: 4.2, 1024: 2.7, 2048: 1.8, 4096: 1.2}
 TEMPERATURE_RMS_C: dict[int, float] = {
     256: 0.012, 512: 0.008, 1024: 0.005, 2048: 0.003, 4096: 0.002
-}
-CONVERSION_S: dict[int, float] = {
-    256: 0.00054, 512: 0.00106, 1024: 0.00208, 2048: 0.00413, 4096: 0.00822
 }
 
 
@@ -62,63 +60,10 @@ def compensated_agl_m(flyer: Baro, reference: Baro) -> float:
     return float(flyer.asl_m - reference.asl_m)
 
 
-@dataclass(frozen=True)
-class WeatherOptions:
-    """Room pressure and temperature (docs/facts.md: 0.5-1.7 Pa/min drift, 5-25 Pa steps)."""
-
-    sea_level_pa: float = bounded(P_STANDARD_PA, 80000.0, 110000.0)
-    drift_min_pa_min: float = bounded(0.5, 0.0, 100.0, "slowest weather drift")
-    drift_max_pa_min: float = bounded(1.7, 0.0, 100.0, "fastest weather drift")
-    drift_segment_s: float = bounded(120.0, 1.0, 3600.0, "the drift rate changes this often")
-    steps_per_min: float = bounded(0.1, 0.0, 60.0, "door and HVAC pressure steps")
-    step_min_pa: float = bounded(5.0, 0.0, 500.0)
-    step_max_pa: float = bounded(25.0, 0.0, 500.0)
-    step_rise_s: float = bounded(1.0, 0.0, 60.0)
-    temperature_c: float = bounded(22.0, -20.0, 50.0, "room temperature")
-    temperature_drift_c_min: float = bounded(0.02, 0.0, 5.0, "largest temperature drift")
-
-    def __post_init__(self) -> None:
-        if self.drift_max_pa_min < self.drift_min_pa_min:
-            raise ValueError("weather.drift_max_pa_min must be >= weather.drift_min_pa_min")
-        if self.step_max_pa < self.step_min_pa:
-            raise ValueError("weather.step_max_pa must be >= weather.step_min_pa")
 
 
-@dataclass(frozen=True)
-class ReferenceBaroOptions:
-    """The static base-station Crazyflie on the floor (thesis sec. 6.6.5)."""
-
-    enabled: bool = True
-    osr: Osr = 4096
-    height_m: float = bounded(0.01, -10.0, 100.0, "sensor height above the floor")
-    offset_pa: float = bounded(0.0, -1000.0, 1000.0, "unit calibration offset")
 
 
-@dataclass(frozen=True)
-class BaroOptions:
-    """The vehicle's MS5611 (``vehicle.baro``), its reference and the shared weather."""
-
-    enabled: bool = True
-    osr: Osr = 4096
-    pressure_hz: float = bounded(90.0, 1.0, 200.0, "the thesis driver: 90 Hz")
-    temperature_hz: float = bounded(10.0, 0.1, 100.0, "the thesis driver: 10 Hz")
-    quantum_pa: float = bounded(1.0, 0.0, 100.0, "output resolution: 0.01 mbar")
-    quantum_c: float = bounded(0.01, 0.0, 1.0, "output resolution")
-    offset_pa: float = bounded(0.0, -1000.0, 1000.0, "unit calibration offset")
-    site_asl_m: float = bounded(0.0, -500.0, 5000.0, "altitude of the room floor")
-    wash_pa: float = bounded(15.0, 0.0, 500.0, "rotor-wash overpressure on the floor, hover")
-    wash_height_m: float = bounded(0.08, 0.001, 5.0, "e-folding height of the wash")
-    wash_turbulence: float = bounded(0.3, 0.0, 5.0, "wash std as a fraction of its mean")
-    weather: WeatherOptions = field(default_factory=WeatherOptions)
-    reference: ReferenceBaroOptions = field(default_factory=ReferenceBaroOptions)
-
-    def __post_init__(self) -> None:
-        busy = (self.pressure_hz + self.temperature_hz) * CONVERSION_S[self.osr]
-        if busy > 1.0:
-            raise ValueError(
-                f"baro: {self.pressure_hz} + {self.temperature_hz} conversions/s at OSR "
-                f"{self.osr} ({CONVERSION_S[self.osr] * 1e3:.2f} ms each) do not fit in a second"
-            )
 
 
 class _Knots:

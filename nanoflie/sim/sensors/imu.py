@@ -10,25 +10,12 @@ reaches about 0.1 m/s^2 std at hover throttle (thesis fig. 7.4), and a smaller g
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.core.jit import njit
-
-
-@dataclass(frozen=True)
-class ImuOptions:
-    noise: bool = True
-    gyro_density_deg_s_rthz: float = bounded(0.005, 0.0, 1.0)
-    acc_density_ug_rthz: float = bounded(400.0, 0.0, 1e5)
-    gyro_bias_std_deg_s: float = bounded(2.0, 0.0, 50.0, "per-flight zero-rate offset std")
-    gyro_bias_walk_deg_s_rts: float = bounded(0.002, 0.0, 1.0)
-    acc_bias_std_m_s2: float = bounded(0.05, 0.0, 2.0)
-    vibration_acc_std_m_s2: float = bounded(0.05, 0.0, 5.0, "extra accel std at hover thrust")
-    vibration_gyro_std_deg_s: float = bounded(0.3, 0.0, 50.0, "extra gyro std at hover thrust")
+from nanoflie.sim.sensors.options import ImuOptions
 
 
 class ImuNoise:

@@ -20,25 +20,24 @@ Kinect reports; the rendering test checks this on a floor plane.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import cv2
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.errors import ScenarioError
 from nanoflie.core.geometry.kinect_intrinsics import KINECT_V1, KinectIntrinsics
 from nanoflie.core.messages import DepthFrame
 from nanoflie.sim.sensors.kinect_noise import (
     KinectNoiseModel,
-    KinectNoiseOptions,
     apply_kinect_noise,
     cached_noise_model,
     from_uint16_mm,
     nguyen_axial_sigma_m,
     to_uint16_mm,
 )
+from nanoflie.sim.sensors.options import KinectNoiseOptions, KinectRigOptions
 
 __all__ = [
     "KINECT_V1", "KinectIntrinsics", "KinectNoiseOptions", "KinectNoiseModel", "KinectMount",
@@ -163,13 +162,6 @@ def depth_tessellation(model: Any, intrinsics: KinectIntrinsics = KINECT_V1,
                         tolerance_px)
 
 
-@dataclass(frozen=True)
-class KinectRigOptions:
-    """A rendered Kinect: noise, transport latency and whether to add noise at all."""
-
-    noise: KinectNoiseOptions = field(default_factory=KinectNoiseOptions)
-    latency_s: float = bounded(0.02, 0.0, 1.0, "capture to receive (thesis Table 7.5: ~20 ms)")
-    add_noise: bool = True
 
 
 class KinectRig:

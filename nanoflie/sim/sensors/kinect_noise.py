@@ -43,54 +43,20 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any, Literal
+from typing import Any
 
 import cv2
 import numpy as np
 
-from nanoflie.core.config import bounded
-from nanoflie.core.errors import FrameError, ScenarioError
-from nanoflie.core.geometry.kinect_intrinsics import KinectIntrinsics
+from nanoflie.core.errors import FrameError
+from nanoflie.sim.sensors.options import KinectNoiseOptions
 
 __all__ = [
     "KinectNoiseOptions", "KinectNoiseModel", "apply_kinect_noise", "from_uint16_mm",
     "nguyen_axial_sigma_m", "to_uint16_mm",
 ]
 
-@dataclass(frozen=True)
-class KinectNoiseOptions:
-    """Options of :func:`apply_kinect_noise`; defaults follow docs/facts.md ("Kinect v1")."""
-
-    intrinsics: KinectIntrinsics = field(default_factory=KinectIntrinsics)
-    noise_model: Literal["nguyen", "constant", "none"] = "nguyen"
-    nguyen_a_m: float = bounded(0.0012, 0.0, 0.1, "axial sigma = a + b (z - z0)^2 (Nguyen 2012)")
-    nguyen_b_m: float = bounded(0.0019, 0.0, 0.1)
-    nguyen_z0_m: float = bounded(0.4, 0.0, 2.0)
-    disparity_sigma_px: float = bounded(1.0 / 6.0, 0.0, 2.0, "noise_model='constant' (SimKinect)")
-    subpixel_steps: int = bounded(8, 1, 64, "disparity quantised in 1/subpixel_steps px")
-    shift_sigma_px: float = bounded(0.5, 0.0, 3.0, "random pixel shift (ICL-NUIM / SimKinect)")
-    window_px: int = bounded(9, 1, 31, "correlation window; thinner structures drop out")
-    window_tolerance_px: float = bounded(1.0, 0.0, 20.0, "disparity range of one smooth surface")
-    projector_shadows: bool = True
-    projector_x_m: float = bounded(0.075, -0.2, 0.2, "projector position on the K x axis")
-    shadow_tolerance_px: float = bounded(0.1, 0.0, 5.0)
-    mocap_ir_interference: bool = False
-    ir_blobs_per_frame: float = bounded(6.0, 0.0, 200.0, "mean of a Poisson count")
-    ir_blob_radius_px: tuple[float, float] = (3.0, 25.0)
-
-    def __post_init__(self) -> None:
-        if self.window_px % 2 != 1:
-            raise ScenarioError(
-                f"window_px must be odd, got {self.window_px}", key="kinect.noise.window_px"
-            )
-        lo, hi = self.ir_blob_radius_px
-        if not 0.0 < lo <= hi:
-            raise ScenarioError(
-                f"ir_blob_radius_px must be 0 < min <= max, got {self.ir_blob_radius_px}",
-                key="kinect.noise.ir_blob_radius_px",
-            )
 
 
 def nguyen_axial_sigma_m(z: Any, opts: KinectNoiseOptions | None = None) -> np.ndarray:

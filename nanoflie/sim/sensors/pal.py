@@ -32,7 +32,6 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
@@ -41,70 +40,24 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import cv2  # noqa: E402
 import mujoco  # noqa: E402
 
-from nanoflie.core.config import bounded  # noqa: E402
 from nanoflie.core.errors import ScenarioError  # noqa: E402
 from nanoflie.core.geometry.camera_models import FovCamera, pal_fisheye_default  # noqa: E402
 from nanoflie.core.geometry.camera_yaml import load_camera_yaml  # noqa: E402
 from nanoflie.core.messages import CameraFrame  # noqa: E402
 from nanoflie.sim.sensors.offscreen import OffscreenView, rigid_with  # noqa: E402
-from nanoflie.sim.sensors.pal_chain import (  # noqa: E402
-    BorderOptions,
-    InterferenceOptions,
+from nanoflie.sim.sensors.options import (
+    PalCameraOptions,
+)
+from nanoflie.sim.sensors.pal_chain import (
     InterferenceReport,
     NoiseBank,
-    NoiseOptions,
     apply_interference,
     border_mask,
     draw_capture_lag,
     weave,
 )
-from nanoflie.sim.sensors.pal_corruption import (  # noqa: E402
-    Corruption,
-    CorruptionOptions,
-    apply_corruption,
-    draw_corruption,
-)
-from nanoflie.sim.sensors.pal_remap import FisheyeRemap, RemapOptions  # noqa: E402
-
-
-@dataclass(frozen=True)
-class PalCameraOptions:
-    """The PAL camera. Numbers: thesis sec. 3.3, 6.6.2, Table 7.3 (lag 21 +/- 11 ms)."""
-
-    colour: bool = False
-    fps: float = bounded(25.0, 1.0, 100.0, doc="interlaced frames per second")
-    field_dt: float = bounded(0.020, 0.001, 0.1, doc="time between the two fields, s")
-    older_field: Literal["even", "odd"] = "even"
-    lag_mean_s: float = bounded(0.021, 0.0, 1.0)
-    lag_std_s: float = bounded(0.011, 0.0, 1.0)
-    lag_min_s: float = bounded(0.001, 0.0, 1.0)
-    drop_prob: float = bounded(0.0, 0.0, 1.0, doc="probability a frame never arrives")
-    artefacts: bool = True  # master switch: off gives clean woven frames (lag still applies)
-    camera_file: str = ""  # a camera YAML with an FOV model; empty: pal_fisheye_default()
-    znear_m: float = bounded(0.004, 1e-4, 1.0, doc="near clip plane of the render")
-    msaa_samples: int = bounded(0, 0, 16, doc="render multisampling (costs about 2x at 4)")
-    geom_groups: tuple[int, ...] = (0, 1, 2)  # MuJoCo geom groups drawn (its viewer default)
-    skybox: bool = False  # a closed room hides it, and on a software renderer it costs ~40 %
-    cull: bool = True  # skip geoms the camera cannot see (same image, less vertex work)
-    # texture minification: "linear" is MuJoCo's trilinear; "nearest" samples the nearest mip
-    # level only (about 10 % less CPU a frame on Mesa llvmpipe; PSNR 41 dB against "linear")
-    mipmap: Literal["linear", "nearest"] = "linear"
-    remap: RemapOptions = field(default_factory=RemapOptions)
-    noise: NoiseOptions = field(default_factory=NoiseOptions)
-    border: BorderOptions = field(default_factory=BorderOptions)
-    interference: InterferenceOptions = field(default_factory=InterferenceOptions)
-    corruption: CorruptionOptions = field(default_factory=CorruptionOptions)
-
-    def __post_init__(self) -> None:
-        bad = [g for g in self.geom_groups if not 0 <= g < mujoco.mjNGROUP]
-        if bad:
-            raise ValueError(f"geom_groups {bad} out of range; allowed: 0..{mujoco.mjNGROUP - 1}")
-        if self.mipmap not in ("linear", "nearest"):
-            raise ValueError(f"mipmap must be 'linear' or 'nearest', got {self.mipmap!r}")
-
-    @property
-    def older_parity(self) -> int:
-        return 0 if self.older_field == "even" else 1
+from nanoflie.sim.sensors.pal_corruption import Corruption, apply_corruption, draw_corruption
+from nanoflie.sim.sensors.pal_remap import FisheyeRemap
 
 
 def clean_options(options: PalCameraOptions | None = None) -> PalCameraOptions:

@@ -21,7 +21,11 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.core.config import bounded
+from nanoflie.sim.sensors.options import (
+    BorderOptions,
+    InterferenceOptions,
+    NoiseOptions,
+)
 
 FieldParity = Literal["even", "odd"]
 
@@ -52,22 +56,8 @@ def weave(older_field: np.ndarray, newer_field: np.ndarray,
 
 # --- sensor noise ------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class NoiseOptions:
-    """Sensor and link noise, as a peak signal-to-noise ratio on 8-bit values."""
-
-    enabled: bool = True
-    snr_db: float = bounded(50.0, 20.0, 90.0, doc="20 log10(255 / sigma); CCTV-class >= 50 dB")
-    bank_frames: int = bounded(2, 1, 16, doc="noise frames pre-drawn by NoiseBank")
-
-    @property
-    def sigma_dn(self) -> float:
-        return snr_to_sigma_dn(self.snr_db)
 
 
-def snr_to_sigma_dn(snr_db: float) -> float:
-    """Noise std in DN for a peak SNR over the 0..255 range (50 dB -> 0.806 DN)."""
-    return 255.0 / 10.0 ** (snr_db / 20.0)
 
 
 def _pre_rounding_sigma(sigma_dn: float) -> float:
@@ -121,17 +111,6 @@ class NoiseBank:
 
 # --- black border ------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class BorderOptions:
-    """Where the sensor does not fill the PAL frame (thesis sec. 6.6.2), as fractions of it."""
-
-    enabled: bool = True
-    left_frac: float = bounded(0.03, 0.0, 0.3)
-    right_frac: float = bounded(0.03, 0.0, 0.3)
-    top_frac: float = bounded(0.02, 0.0, 0.3)
-    bottom_frac: float = bounded(0.02, 0.0, 0.3)
-    corner_radius_frac: float = bounded(0.0, 0.0, 0.5, doc="rounded corners, of the height")
-    black_dn: int = bounded(0, 0, 64, doc="level of the unexposed border")
 
 
 def border_mask(shape: tuple[int, ...], options: BorderOptions) -> np.ndarray:
@@ -164,20 +143,6 @@ def apply_border(image: np.ndarray, mask: np.ndarray, black_dn: int = 0) -> np.n
 
 # --- motor interference ------------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class InterferenceOptions:
-    """Motor noise on the video supply (thesis sec. 3.3.2, fig. 3.17b).
-
-    It appears only when the camera is powered without the 5 V regulator; the thesis' final
-    build had the regulator, so that is the default. Strength scales with the thrust fraction.
-    """
-
-    regulator: bool = True
-    bars_at_full_thrust: float = bounded(8.0, 0.0, 50.0, doc="mean number of dark bars")
-    bar_height_rows: tuple[int, int] = (4, 60)
-    darkness_at_full_thrust: float = bounded(0.9, 0.0, 1.0, doc="fraction of light removed")
-    shift_rows_at_full_thrust: float = bounded(6.0, 0.0, 50.0, doc="std of the vertical jump")
-    min_thrust_frac: float = bounded(0.02, 0.0, 1.0, doc="below this the motors are off")
 
 
 @dataclass(frozen=True)

@@ -21,43 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nanoflie.core.config import bounded
+from nanoflie.sim.sensors.options import KINDS, CorruptionOptions
 
-KINDS = ("row_shift", "vertical_shift", "contrast", "snow", "lost_rows", "blue")
 BLUE_RGB = (0, 0, 255)
 BLUE_GREY = 29  # BT.601 luma of pure blue: 0.114 * 255
 
 
-@dataclass(frozen=True)
-class CorruptionOptions:
-    """Rate and mix of corrupted frames.
-
-    rate = clip(rate + rate_per_volt * max(vbat_nominal_v - vbat_v, 0), 0, rate_max). The weights
-    need not sum to one.
-    """
-
-    enabled: bool = True
-    rate: float = bounded(0.05, 0.0, 1.0, doc="probability a frame is corrupted, full battery")
-    rate_per_volt: float = bounded(0.0, 0.0, 10.0, doc="added rate per volt under nominal")
-    vbat_nominal_v: float = bounded(3.9, 2.5, 4.35)
-    rate_max: float = bounded(0.2, 0.0, 1.0)
-    weight_row_shift: float = bounded(0.35, 0.0, 1.0)
-    weight_vertical_shift: float = bounded(0.15, 0.0, 1.0)
-    weight_contrast: float = bounded(0.2, 0.0, 1.0)
-    weight_snow: float = bounded(0.15, 0.0, 1.0)
-    weight_lost_rows: float = bounded(0.1, 0.0, 1.0)
-    weight_blue: float = bounded(0.05, 0.0, 1.0)
-    px_per_us: float = bounded(13.5, 1.0, 100.0, doc="BT.601 samples at 13.5 MHz")
-    sync_error_us: tuple[float, float] = (0.5, 3.0)
-    vertical_shift_rows: tuple[int, int] = (2, 40)
-
-    def __post_init__(self) -> None:
-        if sum(self.weights) <= 0:
-            raise ValueError("at least one corruption weight must be positive")
-
-    @property
-    def weights(self) -> tuple[float, ...]:
-        return tuple(getattr(self, f"weight_{kind}") for kind in KINDS)
 
 
 @dataclass(frozen=True)

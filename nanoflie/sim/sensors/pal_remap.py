@@ -36,20 +36,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.geometry.camera_models import FovCamera, fov_centre_gain
+from nanoflie.sim.sensors.options import RemapOptions
 
 _OUTSIDE = -1000.0  # map coordinate that samples the constant border (black)
 
 
-@dataclass(frozen=True)
-class RemapOptions:
-    """Resolution of the pinhole render and the antialiasing of the remap."""
-
-    pinhole_scale: float = bounded(0.55, 0.2, 2.0, doc="pinhole focal / fisheye centre focal")
-    supersample: float = bounded(1.5, 1.0, 3.0, doc="remap grid / output grid, per axis")
-    margin_px: int = bounded(2, 0, 32, doc="extra pinhole pixels around the fisheye outline")
-    max_incidence_deg: float = bounded(85.0, 10.0, 89.0, doc="widest view a pinhole may cover")
 
 
 @dataclass(frozen=True)
