@@ -19,7 +19,7 @@ from pathlib import Path
 
 import nanoflie  # noqa: F401  (selects the EGL backend before mujoco loads)
 from nanoflie.flight.sim import fly
-from nanoflie.pose_sources import FlightObserver
+from nanoflie.pose_sources.context import FlightObserver
 from nanoflie.scenario import load_scenario
 from nanoflie.viz.rerun_log import rerun_observer
 

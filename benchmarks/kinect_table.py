@@ -25,7 +25,7 @@ import numpy as np
 from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.flight.outputs import compute_metrics
 from nanoflie.flight.sim import fly
-from nanoflie.pose_sources import FlightObserver
+from nanoflie.pose_sources.context import FlightObserver
 from nanoflie.scenario import load_scenario
 
 CONTROLS = ("raw", "filtered")

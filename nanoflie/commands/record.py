@@ -18,7 +18,7 @@ Layout under ``DIR/mav0/`` (timestamps are integer nanoseconds of sim time)::
     recording.yaml                   the manifest: ``complete: false`` while recording, replaced
                                      by ``complete: true`` and the row counts as the last write
 
-The recorder is a :class:`~nanoflie.pose_sources.FlightObserver`: it renders and samples on its own
+The recorder is a :class:`~nanoflie.pose_sources.context.FlightObserver`: it renders and samples on its own
 schedule and never changes the flight.
 
 Crash-safe: every csv row (ground truth included) is flushed as it is written, and an image is
@@ -43,7 +43,7 @@ import numpy as np
 from nanoflie.analysis.dataset import RECORDING_MANIFEST, SCENARIO_FILE
 from nanoflie.core.constants import DEG_PER_RAD, GRAVITY_M_S2
 from nanoflie.core.errors import ScenarioError
-from nanoflie.pose_sources import FlightContext, FlightObserver
+from nanoflie.pose_sources.context import FlightContext, FlightObserver
 
 _CAMERA_KEY, _KINECT_KEY = 101, 102  # SeedSequence spawn keys for the recorder's own sensors
 

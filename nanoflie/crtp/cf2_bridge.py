@@ -16,8 +16,8 @@ from typing import Any
 
 from nanoflie.crtp.bridge import LogVariable, Parameter
 from nanoflie.crtp.sensor_vars import NOT_SIMULATED, Var
-from nanoflie.firmware.cf2.stack import Cf2Stack, FirmwareVariable
-from nanoflie.firmware.cf2.types import Setpoint
+from nanoflie.firmware.cf2.stack import Cf2Stack
+from nanoflie.firmware.cf2.types import FirmwareVariable, Setpoint
 
 Lock = Any  # a threading.Lock or RLock (the vehicle's)
 

@@ -47,7 +47,8 @@ from nanoflie.core.rng import RandomStreams
 from nanoflie.flight.loop import ZERO, FlightLoop, FlightResult, LoopOptions, TruthRow, WallClock
 from nanoflie.flight.mission import Timeline
 from nanoflie.flight.sim import make_controller
-from nanoflie.pose_sources import FlightContext, FlightObserver, source_factory
+from nanoflie.pose_sources import source_factory
+from nanoflie.pose_sources.context import FlightContext, FlightObserver
 from nanoflie.pose_sources.streams import SourceStreams
 from nanoflie.scenario import Scenario
 from nanoflie.wire.side_streams import PORT_OFFSETS

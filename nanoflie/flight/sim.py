@@ -29,7 +29,8 @@ from nanoflie.flight.loop import (
     SimTruth,
 )
 from nanoflie.flight.mission import PoseLossFailsafe, Timeline
-from nanoflie.pose_sources import FlightContext, FlightObserver, source_factory
+from nanoflie.pose_sources import source_factory
+from nanoflie.pose_sources.context import FlightContext, FlightObserver
 from nanoflie.scenario import Scenario
 from nanoflie.sim.world import World
 

@@ -47,7 +47,8 @@ from nanoflie.pose_sources.kinect_world import (
     prepare_kinect_mjcf,
     track_position,
 )
-from nanoflie.pose_sources.streams import SourceStreams, require_stream, sim_streams, world_gravity
+from nanoflie.pose_sources.sim_streams import sim_streams
+from nanoflie.pose_sources.streams import SourceStreams, require_stream, world_gravity
 from nanoflie.pose_sources.truth_log import finite_truth
 from nanoflie.scenario.kinect_source import (
     KinectSourceOptions,
@@ -57,7 +58,7 @@ from nanoflie.scenario.kinect_source import (
 from nanoflie.sim.sensors.kinect import kinect_mount
 
 if TYPE_CHECKING:
-    from nanoflie.pose_sources import FlightContext
+    from nanoflie.pose_sources.context import FlightContext
     from nanoflie.scenario import Scenario
 
 __all__ = [
@@ -115,7 +116,7 @@ class KinectFlightSource:
         prepare_kinect_mjcf(scenario, mjcf_root)
 
     def __init__(self, ctx: FlightContext, streams: SourceStreams | None = None) -> None:
-        from nanoflie.pose_sources import MocapFlightSource
+        from nanoflie.pose_sources.mocap import MocapFlightSource
 
         sc = ctx.scenario
         o: KinectSourceOptions = sc.pose_source.kinect

@@ -29,7 +29,7 @@ from nanoflie.sim.options import MocapOptions
 from nanoflie.sim.sensors.kinect import KinectRig
 
 if TYPE_CHECKING:
-    from nanoflie.pose_sources import FlightContext
+    from nanoflie.pose_sources.context import FlightContext
     from nanoflie.scenario.vislam_source import VislamSourceOptions
     from nanoflie.sim.world import World
 
@@ -252,3 +252,14 @@ def build_sim_streams(ctx: FlightContext, kind: str) -> SourceStreams:
         "kinect, vislam",
         key="pose_source.kind",
     )
+
+
+def sim_streams(ctx: FlightContext, kind: str) -> SourceStreams:
+    """The simulated streams a source of ``kind`` reads, built from ``ctx.world``."""
+    if ctx.world is None:
+        raise ScenarioError(
+            f"the {kind!r} pose source has no sensor streams: without a simulated world, "
+            "pass the hardware streams (SourceStreams)",
+            key="pose_source.kind",
+        )
+    return build_sim_streams(ctx, kind)

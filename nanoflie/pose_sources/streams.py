@@ -20,7 +20,7 @@ hardware flight passes its adapters instead (``ctx.world`` is then None). The so
 streams it is given: its ``close()`` closes them.
 
 ``ground_baro`` is polled with the time of each vehicle barometer reading that reaches the host
-(:meth:`~nanoflie.pose_sources.FlightSource.feed_telemetry`); the simulated one returns the
+(:meth:`~nanoflie.pose_sources.context.FlightSource.feed_telemetry`); the simulated one returns the
 reference's reading current at that time, a hardware one what arrived since the last call.
 """
 
@@ -34,9 +34,9 @@ from nanoflie.core.errors import ScenarioError
 from nanoflie.core.ports import SensorStream
 
 if TYPE_CHECKING:
-    from nanoflie.pose_sources import FlightContext
+    from nanoflie.pose_sources.context import FlightContext
 
-__all__ = ["SourceStreams", "require_stream", "sim_streams", "world_gravity"]
+__all__ = ["SourceStreams", "require_stream", "world_gravity"]
 
 
 @dataclass
@@ -64,19 +64,6 @@ def require_stream(streams: SourceStreams, name: str, kind: str, why: str) -> Se
             key="pose_source.kind",
         )
     return stream
-
-
-def sim_streams(ctx: FlightContext, kind: str) -> SourceStreams:
-    """The simulated streams a source of ``kind`` reads, built from ``ctx.world``."""
-    if ctx.world is None:
-        raise ScenarioError(
-            f"the {kind!r} pose source has no sensor streams: without a simulated world, "
-            "pass the hardware streams (SourceStreams)",
-            key="pose_source.kind",
-        )
-    from nanoflie.pose_sources.sim_streams import build_sim_streams
-
-    return build_sim_streams(ctx, kind)
 
 
 def world_gravity(ctx: FlightContext) -> float:

@@ -38,7 +38,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from nanoflie.core.messages import CameraFrame, PoseEstimate
-from nanoflie.pose_sources.streams import SourceStreams, require_stream, sim_streams, world_gravity
+from nanoflie.pose_sources.sim_streams import sim_streams
+from nanoflie.pose_sources.streams import SourceStreams, require_stream, world_gravity
 from nanoflie.pose_sources.vislam_pipeline import (
     VislamPipeline,
     VislamStep,
@@ -48,7 +49,7 @@ from nanoflie.pose_sources.vislam_pipeline import (
 from nanoflie.pose_sources.vislam_scoring import SCORE_FROM_S, VislamScoring
 
 if TYPE_CHECKING:
-    from nanoflie.pose_sources import FlightContext
+    from nanoflie.pose_sources.context import FlightContext
 
 __all__ = ["SCORE_FROM_S", "VislamFlightSource", "slam_options_for"]
 
@@ -57,7 +58,7 @@ class VislamFlightSource:
     """Camera frames -> VI-SLAM -> poses (or mocap poses, with the SLAM scored open loop)."""
 
     def __init__(self, ctx: FlightContext, streams: SourceStreams | None = None) -> None:
-        from nanoflie.pose_sources import MocapFlightSource
+        from nanoflie.pose_sources.mocap import MocapFlightSource
 
         self.ctx = ctx
         self.options = vo = ctx.scenario.pose_source.vislam

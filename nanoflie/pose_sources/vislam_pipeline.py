@@ -37,7 +37,7 @@ from nanoflie.pose_sources.vislam_worker import SlamWorker
 from nanoflie.scenario.vislam_source import VislamSourceOptions
 
 if TYPE_CHECKING:
-    from nanoflie.pose_sources import FlightContext
+    from nanoflie.pose_sources.context import FlightContext
 
 # (delivery time, pose or None for "lost", the SLAM's velocity in W, relocalised)
 Pending = tuple[float, PoseEstimate | None, np.ndarray | None, bool]

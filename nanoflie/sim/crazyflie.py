@@ -24,6 +24,7 @@ from time import perf_counter as _perf_counter
 import mujoco
 import numpy as np
 
+from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.core.messages import Baro, MotorOutput, Setpoint
 from nanoflie.core.rng import RandomStreams
 from nanoflie.firmware.cf2.stack import Cf2Stack
@@ -37,7 +38,8 @@ from nanoflie.sim.options import (
     VehicleOptions,
 )
 from nanoflie.sim.radio import Radio
-from nanoflie.sim.sensors.baro import vehicle_barometer
+from nanoflie.sim.sensors.baro import VehicleBarometer, make_barometers
+from nanoflie.sim.sensors.options import BaroOptions
 from nanoflie.sim.world import World
 
 __all__ = [
@@ -281,3 +283,26 @@ class SimCrazyflie:
             return None
         sample = self.baro_source(t)
         return sample if isinstance(sample, Baro) else None
+
+
+def vehicle_barometer(
+    options: BaroOptions, rng: np.random.Generator, vehicle: SimCrazyflie
+) -> VehicleBarometer | None:
+    """The vehicle's barometers, reading its height and rotor thrust (None if disabled)."""
+    if not options.enabled:
+        return None
+    qz = vehicle.world.qpos_adr + 2
+    qpos = vehicle.data.qpos
+    rotor_offset = vehicle.world.rotor_height_offset
+    weight = vehicle.mass * GRAVITY_M_S2
+
+    def height() -> float:
+        return float(qpos[qz])
+
+    def rotor_height() -> float:
+        return float(qpos[qz]) - rotor_offset
+
+    def thrust_ratio() -> float:
+        return sum(vehicle.rotor_thrust) / weight
+
+    return make_barometers(options, rng, height, rotor_height, thrust_ratio)

@@ -1,4 +1,4 @@
-"""Rerun logging of a flight, as a :class:`~nanoflie.pose_sources.FlightObserver`.
+"""Rerun logging of a flight, as a :class:`~nanoflie.pose_sources.context.FlightObserver`.
 
 The timeline is ``sim_time`` (seconds of simulated time, or flight time in the loop with
 hardware). The entity tree is stable, so that blueprints and scripts can rely on it:
@@ -53,7 +53,7 @@ import numpy as np
 
 from nanoflie.core.config import bounded
 from nanoflie.core.messages import Baro, ControllerTerms, PoseEstimate, Setpoint
-from nanoflie.pose_sources import FlightContext, FlightObserver
+from nanoflie.pose_sources.context import FlightContext, FlightObserver
 
 logger = logging.getLogger(__name__)
 

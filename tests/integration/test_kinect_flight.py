@@ -5,7 +5,7 @@ import pytest
 
 from nanoflie.flight.outputs import compute_metrics
 from nanoflie.flight.sim import fly
-from nanoflie.pose_sources import FlightObserver
+from nanoflie.pose_sources.context import FlightObserver
 from nanoflie.scenario import load_scenario
 
 SHORT = [

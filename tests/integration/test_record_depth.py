@@ -14,7 +14,7 @@ import yaml
 import nanoflie.flight.sim as flight
 from nanoflie.analysis.dataset import load_euroc
 from nanoflie.commands.record import EurocRecorder
-from nanoflie.pose_sources import MocapFlightSource
+from nanoflie.pose_sources.mocap import MocapFlightSource
 from nanoflie.scenario import load_scenario
 from nanoflie.sim.sensors.kinect import add_kinect
 

@@ -43,7 +43,7 @@ def test_options_are_validated() -> None:
 
 def _ctx_source(sc, world):
     from nanoflie.flight.sim import spawn_rngs
-    from nanoflie.pose_sources import FlightContext
+    from nanoflie.pose_sources.context import FlightContext
     from nanoflie.sim.crazyflie import SimCrazyflie
 
     rngs = spawn_rngs(0)

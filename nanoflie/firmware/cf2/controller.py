@@ -33,10 +33,10 @@ from nanoflie.firmware.cf2.filters import (
     atan2f,
 )
 from nanoflie.firmware.cf2.position import POSITION_RATE, PositionController
-from nanoflie.firmware.cf2.stack import FirmwareVariable
 from nanoflie.firmware.cf2.types import (
     Attitude,
     Control,
+    FirmwareVariable,
     Quaternion,
     SensorData,
     Setpoint,

@@ -16,10 +16,21 @@ degrees unless a name says ``_rad``. Every method is called with the vehicle's l
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
 
-from nanoflie.firmware.cf2.types import Control, SensorData, Setpoint, State, Vec3
+from nanoflie.firmware.cf2 import console
+from nanoflie.firmware.cf2.baro_driver import baro_read_due
+from nanoflie.firmware.cf2.commander import Commander, RpytDecoder
+from nanoflie.firmware.cf2.complementary import ComplementaryEstimator
+from nanoflie.firmware.cf2.console import RELEASE
+from nanoflie.firmware.cf2.controller import ControllerPid
+from nanoflie.firmware.cf2.hl_commander import HighLevelCommander
+from nanoflie.firmware.cf2.kalman import KalmanEstimator
+from nanoflie.firmware.cf2.power import cap, legacy
+from nanoflie.firmware.cf2.stack_variables import stack_variables
+from nanoflie.firmware.cf2.supervisor import State as SupState
+from nanoflie.firmware.cf2.supervisor import Supervisor
+from nanoflie.firmware.cf2.types import Control, FirmwareVariable, SensorData, Setpoint, State, Vec3
+from nanoflie.firmware.mahony import MahonyFilter
 
 # commander.h: the priorities of the setpoint sources (the firmware's values: a CRTP
 # setpoint outranks the high-level commander; notify-setpoints-stop relaxes to the lowest).
@@ -34,21 +45,6 @@ CONTROLLER_AUTO, CONTROLLER_PID = 0, 1
 SIMULATOR_NOTE = "(nanoflie sim)"  # after the release in the version string
 
 
-@dataclass(frozen=True)
-class FirmwareVariable:
-    """One log or param variable the firmware declares (``LOG_ADD`` / ``PARAM_ADD``).
-
-    ``set`` is None for a log variable or a read-only param. ``lo``/``hi`` bound a param
-    write (the CRTP layer refuses others, as the firmware's range checks do).
-    """
-
-    name: str  # "group.name"
-    ctype: str  # "float", "uint8_t", ... (nanoflie.crtp.toc.CTYPES)
-    get: Callable[[], float]
-    set: Callable[[float], None] | None = None
-    lo: float = float("-inf")
-    hi: float = float("inf")
-    persistent: bool = False
 
 
 class Cf2Stack:
@@ -61,16 +57,6 @@ class Cf2Stack:
     """
 
     def __init__(self, fusion=None, device: str = "Crazyflie 2.1"):
-        from nanoflie.firmware.cf2 import console
-        from nanoflie.firmware.cf2.commander import Commander, RpytDecoder
-        from nanoflie.firmware.cf2.complementary import ComplementaryEstimator
-        from nanoflie.firmware.cf2.controller import ControllerPid
-        from nanoflie.firmware.cf2.hl_commander import HighLevelCommander
-        from nanoflie.firmware.cf2.kalman import KalmanEstimator
-        from nanoflie.firmware.cf2.power import cap, legacy
-        from nanoflie.firmware.cf2.supervisor import Supervisor
-        from nanoflie.firmware.mahony import MahonyFilter
-
         self._legacy, self._cap = legacy, cap
         self.t = 0.0
         self.step = 0  # stabilizerStep of the last tick (even: 2, 4, ...)
@@ -122,7 +108,6 @@ class Cf2Stack:
     def baro_due(self) -> bool:
         """Whether the sensor task reads the barometer before the next :meth:`tick` (every
         20th 1 kHz step, 50 Hz: :mod:`~nanoflie.firmware.cf2.baro_driver`)."""
-        from nanoflie.firmware.cf2.baro_driver import baro_read_due
 
         return baro_read_due(self.step + 2)
 
@@ -298,7 +283,6 @@ class Cf2Stack:
         """``V_STAG`` as the version command sends it: the release this stack follows, then
         a note that it is the simulator (the string is free text: a build off a tag reads
         ``"2026.08 +2"``, so clients take the first word as the release)."""
-        from nanoflie.firmware.cf2.console import RELEASE
 
         return f"{RELEASE} {SIMULATOR_NOTE}"
 
@@ -314,7 +298,6 @@ class Cf2Stack:
 
     def variables(self) -> tuple[list[FirmwareVariable], list[FirmwareVariable]]:
         """(log variables, params) the firmware declares, in TOC order."""
-        from nanoflie.firmware.cf2.stack_variables import stack_variables
 
         return stack_variables(self)
 
@@ -395,7 +378,6 @@ class Cf2Stack:
     def start_airborne(self) -> None:
         """Put the supervisor straight into flight (an environment that starts in the air):
         armed and flying, as if it had taken off before ``t = 0``."""
-        from nanoflie.firmware.cf2.supervisor import State as SupState
 
         sup = self.supervisor
         sup.state = SupState.FLYING

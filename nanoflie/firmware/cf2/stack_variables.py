@@ -16,12 +16,41 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
-from nanoflie.firmware.cf2.stack import FirmwareVariable
+from nanoflie.firmware.cf2.types import Control, FirmwareVariable, SensorData, Setpoint, State
 
 if TYPE_CHECKING:
-    from nanoflie.firmware.cf2.stack import Cf2Stack
+    from nanoflie.firmware.cf2.commander import Commander, RpytDecoder
+    from nanoflie.firmware.cf2.complementary import ComplementaryEstimator
+    from nanoflie.firmware.cf2.controller import ControllerPid
+    from nanoflie.firmware.cf2.hl_commander import HighLevelCommander
+    from nanoflie.firmware.cf2.kalman import KalmanEstimator
+    from nanoflie.firmware.cf2.supervisor import Supervisor
+
+
+class StackParts(Protocol):
+    """What the variable table reads: the stack's modules and its shared state
+    (:class:`~nanoflie.firmware.cf2.stack.Cf2Stack` is one)."""
+
+    state: State
+    sensors: SensorData
+    setpoint: Setpoint
+    control: Control
+    supervisor: Supervisor
+    kalman: KalmanEstimator
+    complementary: ComplementaryEstimator
+    controller: ControllerPid
+    commander: Commander
+    rpyt: RpytDecoder
+    hl: HighLevelCommander
+    started: bool
+    motor_req: tuple[int, int, int, int]
+    ext_tick_ms: int
+    ext_pose: list[float]
+    ext_pos: list[float]
+    estimator: int
+    controller_param: int
 
 _U8 = (0, 255)
 _U16 = (0, 65535)
@@ -69,7 +98,7 @@ def quatcompress(x: float, y: float, z: float, w: float) -> int:
     return comp & 0xFFFFFFFF
 
 
-def _stabilizer_logs(s: Cf2Stack) -> list[FirmwareVariable]:
+def _stabilizer_logs(s: StackParts) -> list[FirmwareVariable]:
     """``stabilizer``, ``ctrltarget``, ``ctrltargetZ`` and ``controller.ctr_yaw``."""
     sp = lambda: s.setpoint  # noqa: E731
     out = [
@@ -112,7 +141,7 @@ def _stabilizer_logs(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def _estimate_logs(s: Cf2Stack) -> list[FirmwareVariable]:
+def _estimate_logs(s: StackParts) -> list[FirmwareVariable]:
     """``stateEstimate``."""
     st = lambda: s.state  # noqa: E731
     out: list[FirmwareVariable] = []
@@ -132,7 +161,7 @@ def _estimate_logs(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def _logs(s: Cf2Stack) -> list[FirmwareVariable]:
+def _logs(s: StackParts) -> list[FirmwareVariable]:
     out = _stabilizer_logs(s) + _estimate_logs(s)
     out += _state_z(s)
     out += [_log(f"motor.m{i + 1}req", lambda i=i: s.motor_req[i], "int32_t") for i in range(4)]
@@ -173,7 +202,7 @@ def _logs(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def _state_z(s: Cf2Stack) -> list[FirmwareVariable]:
+def _state_z(s: StackParts) -> list[FirmwareVariable]:
     st = lambda: s.state  # noqa: E731
     out = []
     for v, pre in (("position", ""), ("velocity", "v")):
@@ -214,7 +243,7 @@ def _state_z(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def _kalman_logs(s: Cf2Stack) -> list[FirmwareVariable]:
+def _kalman_logs(s: StackParts) -> list[FirmwareVariable]:
     core = lambda: s.kalman.core  # noqa: E731
     out = [
         _log(f"kalman.state{n}", lambda i=i: float(core().S[i]))
@@ -234,7 +263,7 @@ def _kalman_logs(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def _commander_params(s: Cf2Stack) -> list[FirmwareVariable]:
+def _commander_params(s: StackParts) -> list[FirmwareVariable]:
     """``stabilizer``, ``commander``, ``flightmode``, ``hlCommander``."""
     me = lambda: s  # noqa: E731
     out = [
@@ -272,7 +301,7 @@ def _commander_params(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def _kalman_params(s: Cf2Stack) -> list[FirmwareVariable]:
+def _kalman_params(s: StackParts) -> list[FirmwareVariable]:
     """``kalman`` and ``locSrv``."""
     me = lambda: s  # noqa: E731
     kf = lambda: s.kalman  # noqa: E731
@@ -312,7 +341,7 @@ def _kalman_params(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def _params(s: Cf2Stack) -> list[FirmwareVariable]:
+def _params(s: StackParts) -> list[FirmwareVariable]:
     me = lambda: s  # noqa: E731
     out = _commander_params(s) + _kalman_params(s)
     sup = lambda: s.supervisor  # noqa: E731
@@ -341,7 +370,7 @@ def _params(s: Cf2Stack) -> list[FirmwareVariable]:
     return out
 
 
-def stack_variables(s: Cf2Stack) -> tuple[list[FirmwareVariable], list[FirmwareVariable]]:
+def stack_variables(s: StackParts) -> tuple[list[FirmwareVariable], list[FirmwareVariable]]:
     """(logs, params) of the stack and of ``controllerPid``."""
     clog, cparam = s.controller.variables()
     return _logs(s) + clog, _params(s) + cparam

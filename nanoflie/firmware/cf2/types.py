@@ -8,6 +8,7 @@ vectors compare field by field.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -122,3 +123,20 @@ class TrajPoint:
     omega: Vec3 = field(default_factory=Vec3)
     yaw: float = 0.0  # rad
     jerk: Vec3 = field(default_factory=Vec3)  # m/s^3 (the HL commander copies it)
+
+
+@dataclass(frozen=True)
+class FirmwareVariable:
+    """One log or param variable the firmware declares (``LOG_ADD`` / ``PARAM_ADD``).
+
+    ``set`` is None for a log variable or a read-only param. ``lo``/``hi`` bound a param
+    write (the CRTP layer refuses others, as the firmware's range checks do).
+    """
+
+    name: str  # "group.name"
+    ctype: str  # "float", "uint8_t", ... (nanoflie.crtp.toc.CTYPES)
+    get: Callable[[], float]
+    set: Callable[[float], None] | None = None
+    lo: float = float("-inf")
+    hi: float = float("inf")
+    persistent: bool = False

@@ -21,20 +21,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nanoflie.core.constants import GRAVITY_M_S2
 from nanoflie.core.messages import Baro
 from nanoflie.sim.sensors.options import (
     P_STANDARD_PA,
     BaroOptions,
     WeatherOptions,
 )
-
-if TYPE_CHECKING:
-    from nanoflie.sim.crazyflie import SimCrazyflie
 
 ASL_SCALE_M = 44330.76923
 ASL_EXPONENT = 0.190263
@@ -245,26 +240,3 @@ def make_barometers(
         baro.reference = ReferenceBarometer(r.osr, weather, ref_rng, lambda: h,
                                             offset_pa=r.offset_pa, **common)
     return baro
-
-
-def vehicle_barometer(
-    options: BaroOptions, rng: np.random.Generator, vehicle: SimCrazyflie
-) -> VehicleBarometer | None:
-    """The barometers of a :class:`~nanoflie.sim.crazyflie.SimCrazyflie` (None if disabled)."""
-    if not options.enabled:
-        return None
-    qz = vehicle.world.qpos_adr + 2
-    qpos = vehicle.data.qpos
-    rotor_offset = vehicle.world.rotor_height_offset
-    weight = vehicle.mass * GRAVITY_M_S2
-
-    def height() -> float:
-        return float(qpos[qz])
-
-    def rotor_height() -> float:
-        return float(qpos[qz]) - rotor_offset
-
-    def thrust_ratio() -> float:
-        return sum(vehicle.rotor_thrust) / weight
-
-    return make_barometers(options, rng, height, rotor_height, thrust_ratio)
