@@ -6,7 +6,7 @@ after it returns the reset observation with reward 0. stable-baselines3 expects 
 step: the returned observation is already the reset one, the last one is in
 ``infos[i]["terminal_observation"]``, and ``infos[i]["TimeLimit.truncated"]`` says whether the
 episode ended on its time limit rather than a crash. :class:`SB3VectorEnv` does that
-translation by resetting the ended envs at once through ``FlightVectorEnv.reset_rows``, so the
+translation by resetting the ended envs at once through ``FlightVectorEnv.reset(options={"reset_mask": done})``, so the
 vector env never sees a pending autoreset.
 
 Usage (the ``rl`` extra and a CPU torch; see ``examples/train_ppo.py``)::
@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from nanoflie.envs.vector import FlightVectorEnv
 
 
 def infos_to_list(infos: dict[str, Any], n: int) -> list[dict[str, Any]]:
@@ -44,9 +46,10 @@ class SB3VectorEnv(VecEnv):
     def __init__(self, vec_env):
         self.vec = vec_env
         self.inner = vec_env.unwrapped
-        if not hasattr(self.inner, "reset_rows"):
+        if not isinstance(self.inner, FlightVectorEnv):
             raise TypeError(
-                f"{type(self.inner).__name__} has no reset_rows (not a FlightVectorEnv)"
+                f"{type(self.inner).__name__} is not a FlightVectorEnv: the adapter needs its "
+                "partial reset (options['reset_mask']) to cancel the pending autoreset"
             )
         super().__init__(
             vec_env.num_envs, vec_env.single_observation_space, vec_env.single_action_space
@@ -75,7 +78,7 @@ class SB3VectorEnv(VecEnv):
         if len(rows):
             for i in rows.tolist():
                 out[i]["terminal_observation"] = obs[i].copy()
-            obs[rows], reset_infos = self.inner.reset_rows(rows)
+            obs, reset_infos = self.vec.reset(options={"reset_mask": done})
             per_env = infos_to_list(reset_infos, self.num_envs)
             for i in rows.tolist():
                 self.reset_infos[i] = per_env[i]

@@ -148,38 +148,46 @@ class FlightVectorEnv(VectorEnv):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ):
+        """Reset every env, or with ``options={"reset_mask": mask}`` (Gymnasium 1.1's partial
+        reset) only the envs where the boolean ``mask`` is True; the others keep their state and
+        their last observation. A masked reset cancels that env's pending autoreset, so an env
+        ended by :meth:`step` and reset here is not reset again at the next step (same-step
+        autoreset, as stable-baselines3's ``VecEnv`` expects). Seeds go to the envs they reset;
+        without a seed an env goes on with its own generator, as an autoreset does."""
         n = self.num_envs
-        if seed is None:
-            seeds = [None] * n
-        elif isinstance(seed, int):
-            seeds = [seed + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"{len(seeds)} seeds for {n} envs")
+        options = dict(options or {})
+        mask = self._reset_mask(options.pop("reset_mask", None))
+        seeds = self._seeds(seed)
         infos: dict[str, Any] = {}
-        for i in range(n):
-            obs, info = self._reset_one(i, seeds[i], options)
+        for i in np.flatnonzero(mask).tolist():
+            obs, info = self._reset_one(i, seeds[i], options or None)
             self._obs[i] = obs
             infos = self._add_info(infos, info, i)
-        self._autoreset[:] = False
+        self._autoreset[mask] = False
         return self._obs.copy(), infos
 
-    def reset_rows(self, rows, options: dict[str, Any] | None = None):
-        """Reset the envs ``rows`` now, unseeded (they go on with their own generators, as
-        an autoreset does), and return their observations and infos.
+    def _reset_mask(self, mask) -> np.ndarray:
+        n = self.num_envs
+        if mask is None:
+            return np.ones(n, dtype=bool)
+        m = np.asarray(mask)
+        if m.shape != (n,) or m.dtype != np.bool_:
+            raise ValueError(
+                f"options['reset_mask'] must be a bool array of shape ({n},), "
+                f"got {m.dtype} {m.shape}"
+            )
+        return m
 
-        For same-step autoreset on top of this env (what stable-baselines3's ``VecEnv``
-        expects): an env ended by :meth:`step` and reset here is not reset again at the next
-        step. Every env gives what the single env gives after ``reset()``."""
-        idx = np.asarray(rows, dtype=np.int64).reshape(-1)
-        infos: dict[str, Any] = {}
-        for i in idx.tolist():
-            obs, info = self._reset_one(i, None, options)
-            self._obs[i] = obs
-            infos = self._add_info(infos, info, i)
-        self._autoreset[idx] = False
-        return self._obs[idx].copy(), infos
+    def _seeds(self, seed) -> list[int | None]:
+        n = self.num_envs
+        if seed is None:
+            return [None] * n
+        if isinstance(seed, (int, np.integer)):
+            return [int(seed) + i for i in range(n)]
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"{len(seeds)} seeds for {n} envs")
+        return seeds
 
     def _reset_one(self, i: int, seed, options):
         e = self.envs[i]

@@ -1,4 +1,4 @@
-"""Same-step autoreset on the native vector env: ``FlightVectorEnv.reset_rows`` and the
+"""Same-step autoreset on the native vector env: a masked ``FlightVectorEnv.reset`` and the
 stable-baselines3 adapter in ``examples/sb3_vector.py`` follow the single env bit for bit."""
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def _adapter_module():
     return mod
 
 
-def test_reset_rows_resets_now_and_cancels_the_pending_autoreset():
+def test_a_masked_reset_resets_now_and_cancels_the_pending_autoreset():
     vec, singles = _vec_and_singles()
     obs, _ = vec.reset(seed=7)
     for i, e in enumerate(singles):
@@ -45,8 +45,11 @@ def test_reset_rows_resets_now_and_cancels_the_pending_autoreset():
             o, r, t, tr, _ = e.step(a[i])
             assert np.array_equal(obs[i], o) and rew[i] == r and (term[i], trunc[i]) == (t, tr)
     assert trunc.all() and not term.any()
-    got, infos = vec.unwrapped.reset_rows([1])
-    assert got.shape == (1, 26) and np.array_equal(got[0], singles[1].reset()[0])
+    before = obs.copy()
+    got, infos = vec.reset(options={"reset_mask": np.array([False, True])})
+    assert got.shape == (2, 26) and np.array_equal(got[1], singles[1].reset()[0])
+    assert np.array_equal(got[0], before[0])  # row 0 untouched, its autoreset still pending
+    assert infos["_t"].tolist() == [False, True]  # the infos speak of the reset row only
     # row 0 autoresets on this step (reward 0); row 1 was reset already, so it steps
     obs, rew, term, trunc, _ = vec.step(a)
     assert np.array_equal(obs[0], singles[0].reset()[0]) and rew[0] == 0.0
@@ -84,8 +87,16 @@ def test_adapter_is_same_step_autoreset_with_terminal_observation():
     venv.close()
 
 
-def test_adapter_refuses_a_vector_env_without_reset_rows():
+def test_a_reset_mask_of_the_wrong_shape_or_type_is_an_error():
+    vec, _ = _vec_and_singles()
+    vec.reset(seed=0)
+    for bad in (np.array([True]), np.array([1, 0]), np.array([[True, False]])):
+        with pytest.raises(ValueError, match="reset_mask"):
+            vec.reset(options={"reset_mask": bad})
+
+
+def test_adapter_refuses_a_vector_env_that_is_not_a_flight_vector_env():
     mod = _adapter_module()
     sync = gymnasium.make_vec("CartPole-v1", num_envs=2, vectorization_mode="sync")
-    with pytest.raises(TypeError, match="reset_rows"):
+    with pytest.raises(TypeError, match="FlightVectorEnv"):
         mod.SB3VectorEnv(sync)
