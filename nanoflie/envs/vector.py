@@ -154,7 +154,6 @@ class FlightVectorEnv(VectorEnv):
         ended by :meth:`step` and reset here is not reset again at the next step (same-step
         autoreset, as stable-baselines3's ``VecEnv`` expects). Seeds go to the envs they reset;
         without a seed an env goes on with its own generator, as an autoreset does."""
-        n = self.num_envs
         options = dict(options or {})
         mask = self._reset_mask(options.pop("reset_mask", None))
         seeds = self._seeds(seed)

@@ -43,8 +43,9 @@ import numpy as np
 from nanoflie.core.config import bounded
 from nanoflie.core.errors import LinkError, ScenarioError
 from nanoflie.core.messages import PoseEstimate, Setpoint
+from nanoflie.core.ports import TruthRow
 from nanoflie.core.rng import RandomStreams
-from nanoflie.flight.loop import ZERO, FlightLoop, FlightResult, LoopOptions, TruthRow, WallClock
+from nanoflie.flight.loop import ZERO, FlightLoop, FlightResult, LoopOptions, WallClock
 from nanoflie.flight.mission import Timeline
 from nanoflie.flight.sim import make_controller
 from nanoflie.pose_sources import source_factory

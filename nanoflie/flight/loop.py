@@ -5,10 +5,10 @@ over cflib on the wall clock; what differs is handed in as four small parts:
 
 * a :class:`Clock`: :class:`SimClock` steps the physics to the next event,
   :class:`WallClock` sleeps until it (or for ``poll_s``, whichever is sooner);
-* a :class:`VehicleLink`: sends setpoints, drains telemetry and says what the motors do
+* a :class:`~nanoflie.core.ports.VehicleLink`: sends setpoints, drains telemetry and says what the motors do
   (:class:`SimLink` over :class:`~nanoflie.sim.crazyflie.SimCrazyflie`; the hardware link is
   in :mod:`nanoflie.flight.hil`);
-* a :class:`TruthFeed`, the rows of the ground-truth log: the simulator's true pose at 100 Hz
+* a :class:`~nanoflie.core.ports.TruthFeed`, the rows of the ground-truth log: the simulator's true pose at 100 Hz
   (:class:`SimTruth`), or a truth stream's samples at their own times (:mod:`nanoflie.flight.hil`);
 * the pose source (:mod:`nanoflie.pose_sources`), built from simulated sensors or from hardware
   streams.
@@ -24,31 +24,29 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from nanoflie.core.messages import Battery, PoseEstimate, Setpoint
+from nanoflie.core.ports import (
+    Clock,
+    FlightSource,
+    PositionController,
+    TruthFeed,
+    TruthRow,
+    VehicleLink,
+)
 from nanoflie.flight.mission import PoseLossFailsafe, Timeline, check_stability, finite_pose
+from nanoflie.pose_sources.context import FlightObserver
 from nanoflie.scenario import Scenario
 
 LOG_DT = 0.01  # the simulated ground-truth log and telemetry drain, 100 Hz
 ZERO = Setpoint(0.0, 0.0, 0.0, 0.0, 0)
 
-# One ground-truth row: (t, p_BinW, q_WtoB_wxyz).
-TruthRow = tuple[float, np.ndarray, np.ndarray]
 
-
-class Clock(Protocol):
-    def now(self) -> float:
-        """Flight time, seconds."""
-        ...
-
-    def wait_until(self, t_next: float) -> None:
-        """Let time pass up to ``t_next`` (at least one step on the sim clock)."""
-        ...
 
 
 class SimClock:
@@ -92,20 +90,6 @@ class WallClock:
             self.sleep(delay)
 
 
-class VehicleLink(Protocol):
-    telemetry_period_s: float  # 0: drain on every pass
-
-    def send(self, setpoint: Setpoint, t: float) -> None: ...
-
-    def telemetry(self, t: float) -> list[object]:
-        """Telemetry received by flight time ``t``, in flight time, oldest first."""
-        ...
-
-    def status(self) -> tuple[float, float, Any]:
-        """(thrust fraction 0..1, battery voltage, motor PWM or None) for the log."""
-        ...
-
-
 class SimLink:
     """The simulated vehicle as the loop's vehicle link."""
 
@@ -123,14 +107,6 @@ class SimLink:
     def status(self) -> tuple[float, float, Any]:
         v = self.vehicle
         return v.thrust_fraction, v.battery.vbat, v.pwm
-
-
-class TruthFeed(Protocol):
-    def next_event_t(self) -> float: ...
-
-    def rows(self, t: float) -> list[TruthRow]:
-        """Ground-truth rows due by ``t``, oldest first."""
-        ...
 
 
 class SimTruth:
@@ -217,7 +193,18 @@ class LoopOptions:
 class FlightLoop:
     """One flight: the scheduling of :mod:`nanoflie.flight.loop` over its four parts."""
 
-    def __init__(self, sc, timeline, clock, link, truth, source, controller, observers, options):
+    def __init__(
+        self,
+        sc: Scenario,
+        timeline: Timeline,
+        clock: Clock,
+        link: VehicleLink,
+        truth: TruthFeed,
+        source: FlightSource,
+        controller: PositionController,
+        observers: Iterable[FlightObserver],
+        options: LoopOptions,
+    ):
         self.sc, self.timeline, self.clock, self.link = sc, timeline, clock, link
         self.truth, self.source, self.controller = truth, source, controller
         self.observers, self.o = list(observers), options

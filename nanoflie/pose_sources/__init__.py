@@ -17,7 +17,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from nanoflie.pose_sources.context import FlightSource
+    from nanoflie.core.ports import FlightSource
 
 
 

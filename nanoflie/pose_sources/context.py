@@ -9,7 +9,7 @@ flight and may render sensors on their own schedule, but never change it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any
 
 from nanoflie.core.messages import PoseEstimate, Setpoint
 from nanoflie.core.rng import RandomStreams
@@ -36,29 +36,6 @@ class FlightContext:
         """Hand a source's intermediate product (a frame, detections, timings) to observers."""
         for obs in self.observers:
             obs.on_event(kind, t, payload)
-
-
-@runtime_checkable
-class FlightSource(Protocol):
-    name: str
-
-    def next_event_t(self) -> float:
-        """Sim time of the next thing this source must do (``inf`` when idle)."""
-        ...
-
-    def advance(self, t: float) -> list[PoseEstimate]:
-        """Do what is due at ``t``; return the poses that arrive by ``t``, oldest first."""
-        ...
-
-    def feed_telemetry(self, messages: list[object]) -> None:
-        """Onboard telemetry (attitude, IMU, baro, battery) that reached the host."""
-        ...
-
-    def diagnostics(self) -> dict[str, Any]:
-        """Counts and timings for ``metrics.json`` (JSON-serialisable)."""
-        ...
-
-    def close(self) -> None: ...
 
 
 class FlightObserver:
