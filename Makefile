@@ -7,7 +7,7 @@ SCENARIO ?= hover_vislam
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: fly test lint bench regress clean system-deps
+.PHONY: fly test check lint bench regress clean system-deps
 
 # Debian packages for offscreen rendering through EGL on Mesa (CPU). Installed only if missing.
 system-deps:
@@ -39,15 +39,21 @@ $(VENV)/.test-extras: $(VENV)/.installed
 	fi
 	touch $@
 
-test: $(VENV)/.test-extras
+test: $(VENV)/.test-extras lint
 	$(VENV)/bin/pytest -q -p no:cacheprovider
 	$(VENV)/bin/nanoflie regress
 
 regress: $(VENV)/.installed
 	$(VENV)/bin/nanoflie regress
 
+# The one-minute loop: lint, the ports' type check and the unit tier.
+check: lint
+	$(VENV)/bin/pytest -q -p no:cacheprovider -m unit
+
+# mypy checks the loop's parts against the ports (tests/typing/check_ports.py) and the ports.
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy --follow-imports=silent tests/typing/check_ports.py nanoflie/core/ports.py nanoflie/flight/loop.py
 
 bench: $(VENV)/.installed
 	$(VENV)/bin/nanoflie bench all --json runs/bench.json

@@ -9,7 +9,7 @@ echo flood (``fc`` plus 29 bytes) for ``seconds``, sampling the child's RSS ever
 
 Run: ``python benchmarks/bench_crtp_flood.py [SECONDS] [--out FILE.json]`` (default 60 s).
 Acceptance (issue "Hardening"): RSS growth under 20 MB; cflib ready within 2 s after.
-Not part of the unit suite; tests/contract/test_crtp_flood.py is the bounded short version.
+Not part of the unit suite; tests/crtp/test_crtp_flood.py is the bounded short version.
 """
 
 from __future__ import annotations

@@ -16,8 +16,8 @@ every process of it must be gone within 5 s, and a rerun must fly only the cells
 
 Run: ``python benchmarks/kill_record.py [--runs 10] [--seed 0] [--duration 6] [--only
 record|sweep] [--out FILE.json]``. Each phase is bounded in time; the output is JSON.
-Not part of the unit suite (tests/integration/test_record_crash.py and
-tests/contract/test_sweep_kill.py are the bounded versions).
+Not part of the unit suite (tests/commands/test_record_crash.py and
+tests/sweep/test_sweep_kill.py are the bounded versions).
 """
 
 from __future__ import annotations

@@ -6,8 +6,9 @@ after it returns the reset observation with reward 0. stable-baselines3 expects 
 step: the returned observation is already the reset one, the last one is in
 ``infos[i]["terminal_observation"]``, and ``infos[i]["TimeLimit.truncated"]`` says whether the
 episode ended on its time limit rather than a crash. :class:`SB3VectorEnv` does that
-translation by resetting the ended envs at once through ``FlightVectorEnv.reset(options={"reset_mask": done})``, so the
-vector env never sees a pending autoreset.
+translation by resetting the ended envs at once through
+``FlightVectorEnv.reset(options={"reset_mask": done})``, so the vector env never sees a pending
+autoreset.
 
 Usage (the ``rl`` extra and a CPU torch; see ``examples/train_ppo.py``)::
 

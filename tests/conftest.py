@@ -18,5 +18,5 @@ settings.load_profile("hunt" if "NANOFLIE_FUZZ_EXAMPLES" in os.environ else "sui
 
 def pytest_collection_modifyitems(session, config, items):
     """The tests of the JAX backend run last, so that no test forks after JAX has started its
-    threads (see ``tests/unit/deferred_import.py``); the others keep their order."""
+    threads (see ``tests/support/deferred_import.py``); the others keep their order."""
     items.sort(key=lambda item: "accel" in item.nodeid or "_jax" in item.nodeid)

@@ -5,7 +5,7 @@
 
 FIRMWARE_DIR holds the SWIG module built by tools/build_firmware_bindings.sh. The inputs are
 drawn here (seeded numpy Generators, rounded to short decimals so that C and Python read the
-same float32), the C computes the outputs, and tests/unit/test_cf2_firmware_vectors.py runs
+same float32), the C computes the outputs, and tests/firmware/test_cf2_firmware_vectors.py runs
 the Python ports on the same inputs. The C module keeps its state in statics, so every case
 runs in a fresh interpreter (a spawned process), which is a freshly booted firmware.
 """

@@ -30,12 +30,18 @@ class _Parser(argparse.ArgumentParser):
 # ``add_arguments(parser)`` and ``run(args) -> int``; a missing module reads "not available".
 COMMAND_MODULES: dict[str, tuple[str, str]] = {
     "sweep": ("nanoflie.sweep.runner", "run a grid of scenario overrides x seeds"),
-    "regress": ("nanoflie.commands.regress", "compare short seeded runs with scenarios/baselines.json"),
+    "regress": (
+        "nanoflie.commands.regress",
+        "compare short seeded runs with scenarios/baselines.json",
+    ),
     "record": ("nanoflie.commands.record", "record a EuRoC-layout dataset from a simulated flight"),
     "slam": ("nanoflie.commands.slam", "run the VI-SLAM on a EuRoC-layout folder"),
     "report": ("nanoflie.report.page", "write an HTML report from run folders"),
     "snapshot": ("nanoflie.commands.snapshot", "write PNGs of the simulated sensors"),
-    "export-model": ("nanoflie.commands.export_model", "write a vehicle or a room as a standalone MJCF"),
+    "export-model": (
+        "nanoflie.commands.export_model",
+        "write a vehicle or a room as a standalone MJCF",
+    ),
 }
 
 
@@ -256,8 +262,9 @@ def check_num_envs(text: str | None, flag: str = "--num-envs") -> tuple[int, ...
     except ValueError:
         sizes = ()
     if not sizes or any(n < 1 for n in sizes):
-        raise ScenarioError(f"must be whole numbers >= 1 separated by commas, got {text!r}",
-                            key=flag)
+        raise ScenarioError(
+            f"must be whole numbers >= 1 separated by commas, got {text!r}", key=flag
+        )
     return sizes
 
 

@@ -18,13 +18,13 @@ Layout under ``DIR/mav0/`` (timestamps are integer nanoseconds of sim time)::
     recording.yaml                   the manifest: ``complete: false`` while recording, replaced
                                      by ``complete: true`` and the row counts as the last write
 
-The recorder is a :class:`~nanoflie.pose_sources.context.FlightObserver`: it renders and samples on its own
-schedule and never changes the flight.
+The recorder is a :class:`~nanoflie.pose_sources.context.FlightObserver`: it renders and samples on
+its own schedule and never changes the flight.
 
 Crash-safe: every csv row (ground truth included) is flushed as it is written, and an image is
 written before its row, so a killed ``record`` leaves whole rows whose frames exist, and a
-manifest that says the recording is incomplete; :func:`nanoflie.analysis.dataset.load_euroc` then warns
-and keeps the prefix every stream covers. Recording into a folder that holds an earlier
+manifest that says the recording is incomplete; :func:`nanoflie.analysis.dataset.load_euroc` then
+warns and keeps the prefix every stream covers. Recording into a folder that holds an earlier
 recording first deletes the files the recorder writes (nothing else); a ``mav0/`` that holds a
 dataset of someone else is refused unless ``force``.
 """

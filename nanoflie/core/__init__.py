@@ -1,1 +1,2 @@
-"""The shared vocabulary: messages, ports, errors, constants, random streams, options loading, the jit shim and geometry."""
+"""The shared vocabulary: messages, ports, errors, constants, random streams, options loading,
+the jit shim and geometry."""

@@ -4,7 +4,7 @@
 (also ``Waypoints-v0`` and ``Trajectory-v0``) returns a :class:`FlightVectorEnv`. Each of its N
 envs is the single env (:class:`~nanoflie.envs.base.FlightEnv`) with the whole onboard stack,
 and follows it bit for bit: the same seed gives the same observations, rewards and
-terminations (``tests/contract/test_vector_env.py``). Autoreset is Gymnasium 1.x's
+terminations (``tests/envs/test_vector_env.py``). Autoreset is Gymnasium 1.x's
 next-step mode, as ``SyncVectorEnv``'s default: the step after an episode ends returns that
 env's reset observation with reward 0 and no termination or truncation.
 

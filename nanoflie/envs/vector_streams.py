@@ -6,7 +6,7 @@ normal blocks of 4096 x 9), ``disturbance`` (:class:`~nanoflie.sim.aero.Disturba
 blocks of 4096 x 7, and one uniform per 100 Hz tick between them for the gusts) and ``uplink``
 (:class:`~nanoflie.sim.link.DelayLine`: 2048 normals then 2048 uniforms, one pair per packet).
 The vector env draws the very same values, but in windows that the compiled step reads
-(``tests/contract/test_vector_env.py`` checks them against the objects' own draws):
+(``tests/envs/test_vector_env.py`` checks them against the objects' own draws):
 
 - IMU: ``standard_normal((a, 9))`` then ``standard_normal((b, 9))`` yields the same rows as
   ``standard_normal((a + b, 9))`` when nothing else draws in between, so the rows come in

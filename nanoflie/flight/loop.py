@@ -5,11 +5,12 @@ over cflib on the wall clock; what differs is handed in as four small parts:
 
 * a :class:`Clock`: :class:`SimClock` steps the physics to the next event,
   :class:`WallClock` sleeps until it (or for ``poll_s``, whichever is sooner);
-* a :class:`~nanoflie.core.ports.VehicleLink`: sends setpoints, drains telemetry and says what the motors do
-  (:class:`SimLink` over :class:`~nanoflie.sim.crazyflie.SimCrazyflie`; the hardware link is
-  in :mod:`nanoflie.flight.hil`);
-* a :class:`~nanoflie.core.ports.TruthFeed`, the rows of the ground-truth log: the simulator's true pose at 100 Hz
-  (:class:`SimTruth`), or a truth stream's samples at their own times (:mod:`nanoflie.flight.hil`);
+* a :class:`~nanoflie.core.ports.VehicleLink`: sends setpoints, drains telemetry and says what the
+  motors do (:class:`SimLink` over :class:`~nanoflie.sim.crazyflie.SimCrazyflie`; the hardware link
+  is in :mod:`nanoflie.flight.hil`);
+* a :class:`~nanoflie.core.ports.TruthFeed`, the rows of the ground-truth log: the simulator's true
+  pose at 100 Hz (:class:`SimTruth`), or a truth stream's samples at their own times
+  (:mod:`nanoflie.flight.hil`);
 * the pose source (:mod:`nanoflie.pose_sources`), built from simulated sensors or from hardware
   streams.
 

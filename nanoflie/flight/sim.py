@@ -1,10 +1,11 @@
 """Flight in simulation: the scenario's world, vehicle and pose source on the sim clock.
 
 :func:`fly` assembles the parts and hands them to the one flight loop
-(:class:`nanoflie.flight.loop.FlightLoop`), the same loop that flies hardware (:mod:`nanoflie.flight.hil`):
-the simulated vehicle as the link, its true pose at 100 Hz as the ground truth, and the sim
-clock, which steps the physics to the next event. The run is deterministic for a given
-scenario and seed: every random stream is spawned from the seed (:mod:`nanoflie.core.rng`).
+(:class:`nanoflie.flight.loop.FlightLoop`), the same loop that flies hardware
+(:mod:`nanoflie.flight.hil`): the simulated vehicle as the link, its true pose at 100 Hz as the
+ground truth, and the sim clock, which steps the physics to the next event. The run is
+deterministic for a given scenario and seed: every random stream is spawned from the seed
+(:mod:`nanoflie.core.rng`).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Sensor streams from hardware or ``nanoflie serve``, as :class:`~nanoflie.core.ports.SensorStream`.
+"""Sensor streams from hardware or ``nanoflie serve``, as ``nanoflie.core.ports.SensorStream``.
 
 Each reader receives in a background thread (video and mocap: their adapter's), stamps what
 arrives on the host clock (``clock``, ``time.monotonic`` by default) and returns it from
@@ -16,10 +16,10 @@ never raised; a stalled stream just returns nothing; a lost connection is retrie
 ================  ===================================  ====================================
 class             source                               messages
 ================  ===================================  ====================================
-VideoFrameStream  URL or device, ``VideoCaptureSource``  :class:`~nanoflie.core.messages.CameraFrame`
-DepthNetStream    TCP, :mod:`nanoflie.wire.side_streams`   :class:`~nanoflie.core.messages.DepthFrame`
-GroundBaroStream  UDP, :mod:`nanoflie.wire.side_streams`   :class:`~nanoflie.core.messages.Baro`
-MocapPoseStream   UDP, ``UdpMocapSource``                 :class:`~nanoflie.core.messages.PoseEstimate`
+VideoFrameStream  URL or device, ``VideoCaptureSource``  ``CameraFrame``
+DepthNetStream    TCP, :mod:`nanoflie.wire.side_streams`   ``DepthFrame``
+GroundBaroStream  UDP, :mod:`nanoflie.wire.side_streams`   ``Baro``
+MocapPoseStream   UDP, ``UdpMocapSource``                 ``PoseEstimate``
 ================  ===================================  ====================================
 """
 

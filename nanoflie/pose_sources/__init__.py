@@ -3,9 +3,10 @@
 The flight loop knows two kinds of scheduled participants
 (:mod:`~nanoflie.pose_sources.context`): one ``FlightSource``, which turns the simulation into
 the poses the position controller sees (motion capture, the Kinect tracker, the VI-SLAM), and
-any number of ``FlightObserver`` objects (a dataset recorder, the rerun logger). Both expose ``next_event_t()`` and ``advance(t)``; the loop steps the physics to the earliest
-event of all of them. A source is built from a :class:`~nanoflie.pose_sources.context.FlightContext` by the factory named in
-:data:`SOURCES` for the scenario's ``pose_source.kind``; a source class may define a
+any number of ``FlightObserver`` objects (a dataset recorder, the rerun logger). Both expose
+``next_event_t()`` and ``advance(t)``; the loop steps the physics to the earliest event of all of
+them. A source is built from a :class:`~nanoflie.pose_sources.context.FlightContext` by the factory
+named in :data:`SOURCES` for the scenario's ``pose_source.kind``; a source class may define a
 ``prepare_mjcf(scenario, mjcf_root)`` classmethod to add bodies or cameras before the world is
 compiled (the Kinect does).
 """

@@ -5,8 +5,8 @@ network: a :class:`~nanoflie.crtp.peer.CrtpPeer` with a
 :class:`~nanoflie.serve.sim_bridge.SimFirmwareBridge` (holding serve's lock), the mocap
 stream (``port + 100``, the scenario's rate, lag, noise and dropouts), the exact ground truth
 at :data:`TRUTH_HZ` (``port + 200``) and the sensor streams (:mod:`nanoflie.serve.sensors`).
-:class:`nanoflie.serve.server.SimServer` steps the world and calls it at every event; a swarm has one
-endpoint per vehicle, on consecutive CRTP ports.
+:class:`nanoflie.serve.server.SimServer` steps the world and calls it at every event; a swarm has
+one endpoint per vehicle, on consecutive CRTP ports.
 """
 
 from __future__ import annotations

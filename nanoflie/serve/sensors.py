@@ -191,7 +191,8 @@ class ServeSensors:
             if mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, KINECT_CAMERA) < 0:
                 raise ScenarioError(
                     "the served world has no Kinect camera: build it with the pose source's "
-                    "prepare_mjcf (nanoflie.flight.assemble.scenario_world(sc, source_factory(kind)))",
+                    "prepare_mjcf "
+                    "(nanoflie.flight.assemble.scenario_world(sc, source_factory(kind)))",
                     key="pose_source.kind",
                 )
             self._kinect = sc.pose_source.kinect

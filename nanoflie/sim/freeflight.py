@@ -17,7 +17,7 @@ in the order ``mj_step`` does it with the semi-implicit Euler integrator:
    velocity and the quaternion rotated by ``w dt`` in the body frame.
 
 It is not bit-identical to MuJoCo (another order of floating-point operations), so MuJoCo
-stays the reference path; ``tests/contract/test_vector_env.py`` reports the largest
+stays the reference path; ``tests/envs/test_vector_env.py`` reports the largest
 difference over a hover and a waypoint flight. :func:`freeflight_params` reads the constants
 from a model, and refuses models this step does not describe.
 

@@ -2,9 +2,9 @@
 
 Each :class:`~nanoflie.sim.crazyflie.SimCrazyflie` of a swarm is a full vehicle (airframe,
 onboard firmware, radio) on a view of the same ``model`` and ``data``
-(:func:`nanoflie.flight.assemble.build_swarm`). :meth:`SwarmStepper.step_until` runs, at every physics
-step, what :meth:`SimCrazyflie.step_until` runs before its ``mj_step`` (setpoint arrivals, the
-firmware tick, the 100 Hz aero and telemetry tick), for every vehicle in turn, then the
+(:func:`nanoflie.flight.assemble.build_swarm`). :meth:`SwarmStepper.step_until` runs, at every
+physics step, what :meth:`SimCrazyflie.step_until` runs before its ``mj_step`` (setpoint arrivals,
+the firmware tick, the 100 Hz aero and telemetry tick), for every vehicle in turn, then the
 :class:`~nanoflie.sim.downwash.Downwash` update at the aero rate, then one ``mj_step`` for all.
 With one vehicle and no downwash the flight is bit for bit that of ``SimCrazyflie.step_until``
 (a unit test keeps the two in step).

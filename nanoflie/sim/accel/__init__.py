@@ -10,7 +10,7 @@ could touch stop there, as they do on the CPU path, and MuJoCo steps them on the
 The arithmetic is that of the numba kernels, operation for operation, in float64
 (``jax.enable_x64`` around every trace and call, so the process's own JAX default is left
 alone). XLA's transcendental functions are not libm's, so the results agree to rounding, not
-bit for bit; ``tests/unit/test_accel_*.py`` and ``tests/contract/test_vector_env_jax.py``
+bit for bit; ``tests/sim/test_accel_*.py`` and ``tests/envs/test_vector_env_jax.py``
 measure how far.
 
 JAX is an optional extra (``pip install nanoflie[accel]``); nothing else imports this package.

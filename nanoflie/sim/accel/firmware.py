@@ -122,7 +122,7 @@ def wrap_deg(angle):
 
 
 def saturate_int16(x):
-    """:func:`~nanoflie.firmware.pid.saturate_int16`: clamped to +-32767, else truncated toward 0."""
+    """:func:`~nanoflie.firmware.pid.saturate_int16`: clamped to +-32767, else truncated to 0."""
     return jnp.where(x > INT16_MAX, INT16_MAX, jnp.where(x < -INT16_MAX, -INT16_MAX, jnp.trunc(x)))
 
 

@@ -1,0 +1,163 @@
+"""Contract: the session policy (docs/crtp.md, "Sessions") and the unserved-port warnings.
+
+The client that linked last owns the vehicle. A second client's handshake takes over: the
+first client's log blocks end, it is told on its console, and the takeover is counted and
+logged. Commands from an address that does not own the session are refused, counted and
+answered; the refused client is told once; emergency stops are served from anyone.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import struct
+import time
+
+import pytest
+
+from nanoflie.crtp.bridge import FakeCf2, FakeFirmware
+from nanoflie.crtp.packets import Packet, parse_packet
+from nanoflie.crtp.peer import CrtpPeer
+from nanoflie.crtp.service import CrtpService
+
+pytestmark = pytest.mark.system
+
+A, B = ("127.0.0.1", 40001), ("127.0.0.1", 40002)
+
+
+def ask(svc: CrtpService, addr, port: int, ch: int, payload: bytes) -> list[Packet]:
+    return [parse_packet(d).packet for _, d in svc.handle(Packet(port, ch, payload), addr, 0.0)]
+
+
+def console_text(svc: CrtpService) -> dict:
+    out: dict = {}
+    for addr, datagram in svc.due_console_packets():
+        out[addr] = out.get(addr, "") + parse_packet(datagram).packet.payload.decode()
+    return out
+
+
+@pytest.fixture
+def service():
+    fw = FakeFirmware.with_standard_names()
+    fw.cf2 = FakeCf2()
+    return fw, CrtpService(fw)
+
+
+def test_takeover_ends_the_first_clients_blocks_and_tells_it(service):
+    fw, svc = service
+    roll = svc.log_toc.index_of("stabilizer.roll")
+    ask(svc, A, 15, 1, b"")
+    assert ask(svc, A, 5, 1, bytes((6, 1, 7)) + struct.pack("<H", roll))[0].payload[2] == 0
+    ask(svc, A, 5, 1, bytes((3, 1, 1)))
+    ask(svc, B, 15, 1, b"")  # B links: a takeover
+    assert svc.client == B and svc.blocks.blocks == {} and svc.session.takeovers == 1
+    text = console_text(svc)
+    assert "127.0.0.1:40002 took over" in text[A] and "1 log block(s) were stopped" in text[A]
+    assert B not in text
+
+
+def test_commands_from_a_non_owner_are_refused_counted_and_answered(service):
+    fw, svc = service
+    cf2 = fw.cf2
+    ask(svc, A, 15, 1, b"")
+    ask(svc, B, 15, 1, b"")
+    console_text(svc)
+    kp = svc.param_toc.index_of("pid_rate.roll_kp")
+    fw.param_values["pid_rate.roll_kp"] = 250.0
+    assert ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 40000)) == []
+    assert ask(svc, A, 7, 0, b"\x0a" + struct.pack("<ffff", 0, 0, 0, 0.5)) == []
+    assert ask(svc, A, 6, 0, struct.pack("<fff", 1, 2, 3)) == []
+    (hl,) = ask(svc, A, 8, 0, struct.pack("<BBff?f", 7, 0, 0.5, 0.0, True, 2.0))
+    assert hl.payload[3] == 16  # EBUSY
+    (w,) = ask(svc, A, 2, 2, struct.pack("<Hf", kp, 1.0))
+    assert w.payload == struct.pack("<Hf", kp, 250.0)  # the value that stands
+    (log,) = ask(svc, A, 5, 1, bytes((6, 2, 7, 0, 0)))
+    assert log.payload == bytes((6, 2, 8))  # ENOEXEC, which cflib knows
+    (mem,) = ask(svc, A, 4, 2, struct.pack("<BI", 0, 0) + b"xy")
+    assert mem.payload[5] == 5  # EIO
+    (arm,) = ask(svc, A, 9, 1, b"\x01\x01")
+    assert arm.payload[:2] == bytes((0x81, 0))
+    assert not fw.setpoints and not fw.setter_calls and not cf2.calls
+    refused = svc.session.refused
+    assert refused == {"setpoint": 2, "localization": 1, "high_level": 1, "param_write": 1,
+                       "log_control": 1, "mem_write": 1, "arming": 1}
+    assert svc.errors["not_owner"] == 8
+    assert "refused" in console_text(svc)[A]  # told once ...
+    ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 40000))
+    assert console_text(svc) == {}  # ... not per packet
+    # queries are answered for everyone; emergency stops are served from anyone
+    assert ask(svc, A, 2, 1, struct.pack("<H", kp))[0].payload[3:] == struct.pack("<f", 250.0)
+    ask(svc, A, 9, 1, b"\x03")
+    ask(svc, A, 6, 1, b"\x03")
+    assert cf2.named("emergency_stop") == [(), ()]
+    # the owner commands as before
+    ask(svc, B, 7, 0, b"\x0a" + struct.pack("<ffff", 0, 0, 0, 0.5))
+    assert len(cf2.named("set_setpoint")) == 1
+
+
+def test_without_a_handshake_everyone_is_served(service):
+    fw, svc = service
+    ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 1))
+    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 2))
+    assert len(fw.setpoints) == 2 and svc.session.refused == {}
+
+
+def test_unserved_ports_warn_once_each(caplog):
+    fw = FakeFirmware.with_standard_names()  # the thesis-era firmware: no port 6 or 8
+    with caplog.at_level(logging.WARNING, "nanoflie.crtp.peer"), \
+            CrtpPeer(fw, port=0) as peer, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        for datagram in [b"\x1c\x01", b"\x1c\x02", b"\xec", b"\x8c\x07", b"\x8c\x03", b"\xfc"]:
+            sock.sendto(datagram, ("127.0.0.1", peer.port))
+        sock.settimeout(2.0)
+        sock.recv(64)  # the echo: everything before it was handled
+        stats = peer.stats()
+    lines = [r.getMessage() for r in caplog.records if "is not served" in r.getMessage()]
+    assert len(lines) == 3, lines  # port 1, port 14, port 8: one line each
+    assert any("port 8 (setpoint_hl)" in line for line in lines)
+    assert stats.ignored == {"port_1_0": 2, "port_14_0": 1, "setpoint_hl_0": 2}
+
+
+def test_cflib_second_client_takes_over(tmp_path, caplog):
+    cflib_crtp = pytest.importorskip("cflib.crtp")
+    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie.log import LogConfig
+    from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+    from hil_common import within
+
+    cflib_crtp.init_drivers()
+    fw = FakeFirmware.with_standard_names()
+    fw.cf2 = FakeCf2()
+    first_text: list[str] = []
+    samples: list[float] = []
+    with caplog.at_level(logging.WARNING, "nanoflie.crtp.peer"), \
+            CrtpPeer(fw, port=0) as peer:
+        cf1 = Crazyflie(rw_cache=str(tmp_path))
+        cf1.console.receivedChar.add_callback(first_text.append)
+        scf1 = SyncCrazyflie(peer.uri, cf=cf1)
+        within(3.0, scf1.open_link)
+        within(3.0, scf1.wait_for_params)
+        conf = LogConfig("first", 20)
+        conf.add_variable("stabilizer.roll")
+        conf.data_received_cb.add_callback(lambda ts, data, c: samples.append(time.monotonic()))
+        within(2.0, cf1.log.add_config, conf)
+        within(2.0, conf.start)
+        time.sleep(0.3)
+        assert samples, "the first client's log did not start"
+        scf2 = SyncCrazyflie(peer.uri, cf=Crazyflie(rw_cache=str(tmp_path)))
+        within(3.0, scf2.open_link)
+        within(3.0, scf2.wait_for_params)
+        t_takeover = time.monotonic()
+        cf1.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.4)
+        scf2.cf.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.5)
+        time.sleep(0.4)
+        stats = peer.stats()
+        within(5.0, scf2.close_link)
+        within(5.0, scf1.close_link)
+    text = "".join(first_text)
+    assert "took over this Crazyflie" in text and "refused" in text
+    assert not [t for t in samples if t > t_takeover + 0.1], "the first client's stream went on"
+    assert stats.takeovers == 1 and stats.refused.get("setpoint", 0) >= 1
+    heights = [sp.position.z for (sp,) in fw.cf2.named("set_setpoint")]
+    assert 0.5 in heights and pytest.approx(0.4) not in heights
+    assert any("took over" in r.getMessage() for r in caplog.records)
