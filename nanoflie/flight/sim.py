@@ -20,8 +20,6 @@ from nanoflie.control.predictive import PredictivePositionController
 from nanoflie.core.rng import RandomStreams
 from nanoflie.flight.assemble import build_vehicle, scenario_world
 from nanoflie.flight.loop import (
-    LOG_DT,
-    FlightLog,
     FlightLoop,
     FlightResult,
     LoopOptions,
@@ -29,23 +27,13 @@ from nanoflie.flight.loop import (
     SimLink,
     SimTruth,
 )
-from nanoflie.flight.mission import PoseLossFailsafe, Timeline
+from nanoflie.flight.mission import Timeline
 from nanoflie.pose_sources import source_factory
 from nanoflie.pose_sources.context import FlightContext, FlightObserver
 from nanoflie.scenario import Scenario
 from nanoflie.sim.world import World
 
-__all__ = [
-    "LOG_DT",
-    "FlightLog",
-    "FlightResult",
-    "PoseLossFailsafe",
-    "Timeline",
-    "build_world",
-    "fly",
-    "make_controller",
-    "spawn_rngs",
-]
+__all__ = ["build_world", "fly", "make_controller", "spawn_rngs"]
 
 
 def spawn_rngs(seed: int) -> RandomStreams:
