@@ -14,7 +14,8 @@ From the bottom up (docs/design.md, "Layers"):
 5. ``flight``: the one loop, the mission, the assembler, flight in simulation and on hardware;
 6. the applications built on a flight: ``envs``, ``serve``, ``sweep``, ``viz``;
 7. ``report``;
-8. ``commands`` (one module per ``nanoflie X``) and the package root.
+8. ``commands`` (one module per ``nanoflie X``);
+9. the package root and ``__main__``.
 
 The graph comes from grimp (the engine of import-linter), so it sees every import a tool sees,
 lazy ones inside functions and ``TYPE_CHECKING`` ones included; the package graph has no circle.
@@ -51,15 +52,14 @@ RANKS: dict[str, int] = {
     "viz": 6,
     "report": 7,
     "commands": 8,
-    "__main__": 8,  # python -m nanoflie
 }
-ROOT = (8, "nanoflie")
+ROOT = (9, "nanoflie")  # the package root and ``python -m nanoflie``: above the commands
 DATA_PACKAGES = ("scenarios",)  # YAML and JSON only: no code to rank
 
 
 def layer_of(module: str) -> tuple[int, str]:
     parts = module.split(".")
-    if len(parts) == 1:
+    if len(parts) == 1 or parts[1] == "__main__":
         return ROOT
     name = parts[1]
     if name in DATA_PACKAGES:
