@@ -162,7 +162,7 @@ def bench_env(
     ``"freeflight"``); ``num_envs`` adds the vector env at those batch sizes."""
     from nanoflie.envs.hover import HoverEnv
 
-    env = HoverEnv(action_level="setpoint", observation_source="ideal", config={"physics": physics})
+    env = HoverEnv(action_level="setpoint", observation_source="ideal", physics=physics)
     env.reset(seed=0)  # builds the world outside the timing
     env.step(env.hover_action)  # the compiled kernels load outside the timing
     rng = np.random.default_rng(0)
@@ -174,7 +174,7 @@ def bench_env(
         "action_level": "setpoint",
         "observation_source": "ideal",
         "control_hz": env.options.control_hz,
-        "physics_dt_s": env.options.physics_dt,
+        "physics_dt_s": env.options.world.physics_dt,
         "steps": steps,
         "resets": resets,
         "wall_s": wall,

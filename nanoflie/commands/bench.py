@@ -121,7 +121,7 @@ def _env_hover(bare: dict, physics: str, seconds: float) -> dict:
 
     import nanoflie.envs  # noqa: F401  (registers the envs)
 
-    env = gymnasium.make("nanoflie/Hover-v0", config={"physics": physics}).unwrapped
+    env = gymnasium.make("nanoflie/Hover-v0", physics=physics).unwrapped
     rng = np.random.default_rng(0)
     best = None
     for _ in range(2):

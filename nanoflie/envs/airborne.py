@@ -26,7 +26,6 @@ from nanoflie.core.rng import RandomStreams
 from nanoflie.envs.options import EnvOptions, RandomizationOptions, StartOptions
 from nanoflie.flight.assemble import build_world
 from nanoflie.sim.crazyflie import SimCrazyflie
-from nanoflie.sim.options import WorldOptions
 from nanoflie.sim.power import pwm_for_thrust, resolve_motors
 
 
@@ -99,7 +98,7 @@ class VehicleFactory:
     def __init__(self, options: EnvOptions):
         self.options = options
         vo = options.vehicle
-        wo = WorldOptions(room=options.room, physics_dt=options.physics_dt, physics=options.physics)
+        wo = options.world
         self.world = build_world(vo, wo)
         m = self.world.model
         root = self.world.vehicle_body

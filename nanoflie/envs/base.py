@@ -63,6 +63,7 @@ class FlightEnv(gym.Env):
         render_mode: str | None = None,
         render_camera: str = "chase",
         config: EnvOptions | Mapping[str, Any] | None = None,
+        physics: str | None = None,
     ):
         self.action_level = check_choice("action_level", action_level, ACTION_LEVELS)
         self.observation_source = check_choice(
@@ -74,7 +75,7 @@ class FlightEnv(gym.Env):
             )
         self.render_mode = render_mode
         self.render_camera = check_choice("render_camera", render_camera, RENDER_CAMERAS)
-        self.options = load_env_options(config)
+        self.options = load_env_options(config, physics)
         o = self.options
         self.metadata = {**self.metadata, "render_fps": int(round(o.control_hz))}
         self.action_space = act.action_space()

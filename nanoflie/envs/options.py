@@ -8,11 +8,11 @@ gets a :class:`~nanoflie.core.errors.ScenarioError` naming it and the allowed va
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from nanoflie.core.config import bounded, from_dict
-from nanoflie.sim.options import MocapOptions, VehicleOptions
+from nanoflie.sim.options import MocapOptions, VehicleOptions, WorldOptions, check_physics_dt
 
 ActionLevel = Literal["setpoint", "rates", "motors"]
 ObservationSource = Literal["ideal", "mocap"]
@@ -118,10 +118,13 @@ class TrajectoryOptions:
 class EnvOptions:
     control_hz: float = bounded(50.0, 1.0, 500.0, "env steps per simulated second")
     episode_s: float = bounded(10.0, 0.01, 3600.0, "truncation time limit")
-    room: Literal["mocap_lab", "office"] = "mocap_lab"
-    physics_dt: float = bounded(0.002, 0.0005, 0.004)
-    physics: Literal["mujoco", "freeflight"] = field(
-        default="mujoco", metadata={"doc": "world.physics of the env's world: mujoco or freeflight"}
+    world: WorldOptions = field(
+        default_factory=WorldOptions,
+        metadata={
+            "doc": "the env's world (room, physics_dt, contact_gate, physics); the start is "
+            "the env's own (start, randomization), and physics is best set with the env's "
+            "physics= keyword"
+        },
     )
     vehicle: VehicleOptions = field(default_factory=VehicleOptions)
     mocap: MocapOptions = field(default_factory=MocapOptions)
@@ -137,12 +140,38 @@ class EnvOptions:
     render_width: int = bounded(320, 16, 4096)
     render_height: int = bounded(240, 16, 4096)
 
+    def __post_init__(self) -> None:
+        w, default = self.world, WorldOptions()
+        for name in ("start_p", "start_yaw_deg"):
+            if getattr(w, name) != getattr(default, name):
+                raise ValueError(
+                    f"world.{name} does not apply to an env: its start is drawn at reset "
+                    "(set start and randomization instead)"
+                )
+        check_physics_dt(w.physics_dt, self.vehicle.firmware)
 
-def load_env_options(config: EnvOptions | Mapping[str, Any] | None) -> EnvOptions:
-    """``config`` as given (an :class:`EnvOptions`), or built from a mapping with validation."""
+
+PHYSICS = ("mujoco", "freeflight")
+
+
+def load_env_options(
+    config: EnvOptions | Mapping[str, Any] | None, physics: str | None = None
+) -> EnvOptions:
+    """``config`` as given (an :class:`EnvOptions`), or built from a mapping with validation,
+    with the env's ``physics`` keyword (None: the config's ``world.physics``) applied."""
     if isinstance(config, EnvOptions):
-        return config
-    return from_dict(EnvOptions, config or {}, key="config")
+        o = config
+    else:
+        o = from_dict(EnvOptions, config or {}, key="config")
+    if physics is None:
+        return o
+    check_choice("physics", physics, PHYSICS)
+    given = o.world.physics
+    if given != WorldOptions().physics and given != physics:
+        raise ValueError(
+            f"physics={physics!r} disagrees with config world.physics={given!r}: set one of them"
+        )
+    return replace(o, world=replace(o.world, physics=physics))
 
 
 def check_choice(name: str, value: str, allowed: tuple[str, ...]) -> str:

@@ -30,6 +30,7 @@ from nanoflie.core.constants import GRAVITY_M_S2, RAD_PER_DEG
 from nanoflie.envs.base import FlightEnv
 from nanoflie.envs.hover import HoverEnv
 from nanoflie.envs.observations import MocapPose
+from nanoflie.envs.options import load_env_options
 from nanoflie.envs.tasks import HoverTask, crash_reason
 from nanoflie.envs.trajectory import TrajectoryEnv
 from nanoflie.envs.waypoints import WaypointsEnv
@@ -90,22 +91,30 @@ class FlightVectorEnv(VectorEnv):
         config: Mapping[str, Any] | None = None,
         render_mode: str | None = None,
         nthread: int = 0,
-        physics: str = "mujoco",
-        **_spec_kwargs: Any,
+        physics: str | None = None,
+        **unknown: Any,
     ):
+        if unknown:
+            raise TypeError(
+                f"unknown keyword(s) {sorted(unknown)} for {type(self).__name__}; allowed: "
+                "num_envs, action_level, observation_source, config, render_mode, nthread, physics"
+            )
         if render_mode is not None:
             raise ValueError("the vector envs do not render; use the single env for frames")
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        if physics not in ("mujoco", "freeflight", "jax"):
+        if physics is not None and physics not in ("mujoco", "freeflight", "jax"):
             raise ValueError(f"physics must be 'mujoco', 'freeflight' or 'jax', got {physics!r}")
         if physics == "jax":
             from nanoflie.sim.accel import require_jax
 
             require_jax()  # a clear error now, not at the first reset
+        # The single envs fly "freeflight" where the batch runs JAX (the same free-flight step).
+        single = "freeflight" if physics == "jax" else physics
+        options = load_env_options(config, single)
         self.num_envs = n = int(num_envs)
         self.envs = [
-            self.env_class(action_level, observation_source, config=config) for _ in range(n)
+            self.env_class(action_level, observation_source, config=options) for _ in range(n)
         ]
         e0 = self.envs[0]
         self.options = o = e0.options
@@ -118,7 +127,11 @@ class FlightVectorEnv(VectorEnv):
         self._n_steps = e0._n_steps
         self.slow_reason = slow_path_reason(o)
         self._nthread = nthread
-        self.physics = physics
+        self.physics = physics or o.world.physics
+        if self.physics == "jax" and self.slow_reason is not None:
+            raise ValueError(
+                f"physics='jax' needs the batched path; this env has {self.slow_reason}"
+            )
         self._static_goal = isinstance(e0.task, HoverTask)
         self._level = ("setpoint", "rates", "motors").index(action_level)
         self._batch = None

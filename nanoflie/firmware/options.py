@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: The firmware rate loop (the rate PIDs and the mixer) of each profile, Hz.
+RATE_LOOP_HZ: dict[str, float] = {"cf1_2014": 500.0, "cf2": 500.0}
+
 
 @dataclass(frozen=True)
 class CommanderOptions:

@@ -20,6 +20,7 @@ import numpy as np
 
 from nanoflie.core.jit import array_property, njit
 from nanoflie.firmware.mixer import SaturationMode, mix_kernel
+from nanoflie.firmware.options import RATE_LOOP_HZ
 from nanoflie.firmware.pid import (
     DerivativeMode,
     PidGains,
@@ -55,7 +56,7 @@ class FirmwareProfile:
 CF1_2014 = FirmwareProfile(
     name="cf1_2014",
     attitude_hz=250.0,
-    rate_hz=500.0,
+    rate_hz=RATE_LOOP_HZ["cf1_2014"],
     fusion_hz=250.0,
     derivative="error",
     yaw_mode="rate",
@@ -71,7 +72,7 @@ CF1_2014 = FirmwareProfile(
 CF2 = FirmwareProfile(
     name="cf2",
     attitude_hz=500.0,
-    rate_hz=500.0,
+    rate_hz=RATE_LOOP_HZ["cf2"],
     fusion_hz=500.0,
     derivative="measurement",
     yaw_mode="angle",

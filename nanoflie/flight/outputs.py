@@ -1,4 +1,4 @@
-"""Turning a :class:`~nanoflie.flight.loop.FlightResult` into metrics.json, TUM files and figures."""
+"""A :class:`~nanoflie.flight.loop.FlightResult` into metrics.json, TUM files and figures."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ from nanoflie.core.config import bounded, from_dict, load_yaml, read_yaml_file, 
 from nanoflie.core.errors import ScenarioError
 from nanoflie.scenario.kinect_source import KinectSourceOptions
 from nanoflie.scenario.vislam_source import VislamSourceOptions
-from nanoflie.sim.options import MocapOptions, VehicleOptions, WorldOptions
+from nanoflie.sim.options import MocapOptions, VehicleOptions, WorldOptions, check_physics_dt
 
 
 @dataclass(frozen=True)
@@ -219,37 +219,11 @@ def _mission_has_segments(sc: Scenario, file: str | None) -> None:
         )
 
 
-def rate_loop_divider(physics_dt: float, rate_hz: float) -> int | None:
-    """Physics steps per firmware rate-loop tick, or None when the tick is not whole steps."""
-    n = round(1.0 / (rate_hz * physics_dt))
-    return n if n >= 1 and abs(n * physics_dt * rate_hz - 1.0) <= 1e-6 else None
-
-
-def allowed_physics_dts(rate_hz: float) -> list[float]:
-    """The physics steps within ``world.physics_dt``'s bounds that divide a ``rate_hz`` loop."""
-    meta = {f.name: f.metadata for f in dataclasses.fields(WorldOptions)}["physics_dt"]
-    lo, hi = meta["min"], meta["max"]
-    out, k = [], 1
-    while 1.0 / (rate_hz * k) >= lo:
-        if 1.0 / (rate_hz * k) <= hi:
-            out.append(1.0 / (rate_hz * k))
-        k += 1
-    return out
-
-
 def _physics_dt_divides_rate_loop(sc: Scenario, file: str | None) -> None:
-    from nanoflie.firmware.stabilizer import get_profile
-
-    profile = get_profile(sc.vehicle.firmware)
-    dt = sc.world.physics_dt
-    if rate_loop_divider(dt, profile.rate_hz) is None:
-        allowed = ", ".join(f"{v:.6g}" for v in allowed_physics_dts(profile.rate_hz))
-        raise ScenarioError(
-            f"{dt:g} s does not divide the {profile.rate_hz:g} Hz rate loop of firmware "
-            f"{profile.name} (a whole number of physics steps per tick); allowed: {allowed}",
-            file=file,
-            key="world.physics_dt",
-        )
+    try:
+        check_physics_dt(sc.world.physics_dt, sc.vehicle.firmware)
+    except ValueError as exc:
+        raise ScenarioError(str(exc), file=file, key="world.physics_dt") from exc
 
 
 def _telemetry_fits_its_tick(sc: Scenario, file: str | None) -> None:

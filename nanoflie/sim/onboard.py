@@ -52,6 +52,7 @@ from nanoflie.sim.onboard_tick import (
     motors_kernel,
     onboard_tick,
 )
+from nanoflie.sim.options import check_physics_dt, rate_loop_divider
 from nanoflie.sim.sensors.imu import ImuNoise
 from nanoflie.sim.sensors.options import ImuOptions
 
@@ -98,11 +99,9 @@ class OnboardFirmware:
         self._ga, self._aa = airframe.gyro_adr, airframe.acc_adr
 
     def _set_dividers(self, profile: FirmwareProfile, dt: float) -> None:
-        rate_div = round(1.0 / (profile.rate_hz * dt))
-        if rate_div < 1 or abs(rate_div * dt * profile.rate_hz - 1.0) > 1e-6:
-            raise ValueError(
-                f"physics timestep {dt} s does not divide the rate loop of {profile.name}"
-            )
+        rate_div = rate_loop_divider(dt, profile.rate_hz)
+        if rate_div is None:
+            check_physics_dt(dt, profile.name)  # raises, listing the steps that divide it
         self.rate_div = rate_div  # physics steps per rate-loop tick
         self._att_div = round(profile.rate_hz / profile.attitude_hz) * rate_div
         self._fus_div = round(profile.rate_hz / profile.fusion_hz) * rate_div

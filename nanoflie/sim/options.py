@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
 from nanoflie.core.config import bounded
-from nanoflie.firmware.options import CommanderOptions, GyroBiasOptions
+from nanoflie.firmware.options import RATE_LOOP_HZ, CommanderOptions, GyroBiasOptions
 from nanoflie.models.specs import YAW_TORQUE_PER_THRUST_M
 from nanoflie.sim.sensors.options import BaroOptions, ImuOptions
 
@@ -90,7 +91,6 @@ class BatteryOptions:
     camera_current_a: float = bounded(0.45, 0.0, 5.0, "camera + 5.8 GHz transmitter")
     motor_power_coeff: float = bounded(78.0, 0.0, 1000.0, "electrical W per rotor per N^1.5")
     low_v: float = 3.2
-    critical_v: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,6 @@ class WorldOptions:
     physics_dt: float = bounded(0.002, 0.0005, 0.004, "must divide the firmware rate loop")
     start_p: tuple[float, float, float] = (0.0, 0.0, 0.0)
     start_yaw_deg: float = bounded(0.0, -180.0, 180.0)
-    extras: tuple[str, ...] = field(default_factory=tuple)  # e.g. ("kinect_ceiling",)
     contact_gate: bool = True  # skip collision detection while nothing is within reach
     physics: Literal["mujoco", "freeflight"] = field(
         default="mujoco",
@@ -147,3 +146,33 @@ class VehicleOptions:
                 "vehicle.extpos_from_mocap needs vehicle.firmware: cf2 (the cf1_2014 "
                 f"firmware has no external-position input), got {self.firmware!r}"
             )
+
+
+def rate_loop_divider(physics_dt: float, rate_hz: float) -> int | None:
+    """Physics steps per firmware rate-loop tick, or None when the tick is not whole steps."""
+    n = round(1.0 / (rate_hz * physics_dt))
+    return n if n >= 1 and abs(n * physics_dt * rate_hz - 1.0) <= 1e-6 else None
+
+
+def allowed_physics_dts(rate_hz: float) -> list[float]:
+    """The physics steps within ``world.physics_dt``'s bounds that divide a ``rate_hz`` loop."""
+    meta = {f.name: f.metadata for f in dataclasses.fields(WorldOptions)}["physics_dt"]
+    lo, hi = meta["min"], meta["max"]
+    out, k = [], 1
+    while 1.0 / (rate_hz * k) >= lo:
+        if 1.0 / (rate_hz * k) <= hi:
+            out.append(1.0 / (rate_hz * k))
+        k += 1
+    return out
+
+
+def check_physics_dt(physics_dt: float, firmware: str) -> None:
+    """Raise a ValueError unless ``physics_dt`` is a whole fraction of ``firmware``'s rate loop
+    (a whole number of physics steps per tick); the message lists the allowed steps."""
+    rate_hz = RATE_LOOP_HZ[firmware]
+    if rate_loop_divider(physics_dt, rate_hz) is None:
+        allowed = ", ".join(f"{v:.6g}" for v in allowed_physics_dts(rate_hz))
+        raise ValueError(
+            f"{physics_dt:g} s does not divide the {rate_hz:g} Hz rate loop of firmware "
+            f"{firmware} (a whole number of physics steps per tick); allowed: {allowed}"
+        )

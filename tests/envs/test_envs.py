@@ -294,3 +294,47 @@ def test_import_nanoflie_registers_the_envs():
     assert "nanoflie/Hover-v0" in out.stdout
     assert "nanoflie/Waypoints-v0" in out.stdout
     assert "nanoflie/Trajectory-v0" in out.stdout
+
+
+# -- one physics knob; unknown and inapplicable keywords are errors ----------------------------
+def test_the_physics_keyword_sets_the_single_and_the_vector_env():
+    single = gym.make("nanoflie/Hover-v0", physics="freeflight").unwrapped
+    assert single.options.world.physics == "freeflight"
+    vec = gym.make_vec(
+        "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
+        physics="freeflight",
+    )  # fmt: skip
+    assert vec.unwrapped.physics == "freeflight"
+    assert all(e.options.world.physics == "freeflight" for e in vec.unwrapped.envs)
+    with pytest.raises(ValueError, match="disagrees"):
+        gym.make(
+            "nanoflie/Hover-v0", physics="mujoco", config={"world": {"physics": "freeflight"}}
+        )
+
+
+def test_a_misspelt_keyword_is_an_error_not_a_default():
+    with pytest.raises(TypeError, match="physic"):
+        gym.make("nanoflie/Hover-v0", physic="freeflight")
+    with pytest.raises(TypeError, match="observation_sorce"):
+        gym.make_vec(
+            "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
+            observation_sorce="mocap",
+        )  # fmt: skip
+
+
+def test_world_options_that_do_not_apply_to_an_env_are_refused():
+    from nanoflie.core.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="start_p does not apply"):
+        gym.make("nanoflie/Hover-v0", config={"world": {"start_p": [1.0, 0.0, 0.0]}})
+    with pytest.raises(ScenarioError, match="does not divide the 500 Hz rate loop"):
+        gym.make("nanoflie/Hover-v0", config={"world": {"physics_dt": 0.0015}})
+
+
+def test_jax_physics_on_the_per_env_path_is_an_error():
+    pytest.importorskip("jax")
+    with pytest.raises(ValueError, match="needs the batched path"):
+        gym.make_vec(
+            "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
+            physics="jax", config={"vehicle": {"firmware": "cf2"}},
+        )  # fmt: skip

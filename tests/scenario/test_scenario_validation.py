@@ -19,13 +19,8 @@ from nanoflie.core.errors import ScenarioError
 from nanoflie.core.rng import RandomStreams
 from nanoflie.flight.assemble import BARE_CF1_MASS_KG, build_vehicle, build_world, scenario_world
 from nanoflie.pose_sources import source_factory
-from nanoflie.scenario import (
-    WORLD_CAMERAS,
-    allowed_physics_dts,
-    list_scenarios,
-    load_scenario,
-)
-from nanoflie.sim.options import VehicleOptions, WorldOptions
+from nanoflie.scenario import WORLD_CAMERAS, list_scenarios, load_scenario
+from nanoflie.sim.options import VehicleOptions, WorldOptions, allowed_physics_dts
 
 pytestmark = pytest.mark.system
 

@@ -67,13 +67,16 @@ def test_physics_option_is_validated():
 def test_vector_env_freeflight_rows_equal_the_single_env():
     # The same kernels in the same order: the vector env's free-flight rows and the single
     # env on world.physics freeflight agree bit for bit (vehicles airborne from the reset).
-    cfg = {"episode_s": 2.0, "physics": "freeflight"}
+    cfg = {"episode_s": 2.0}
     n, seed = 2, 11
     vec = gymnasium.make_vec(
         "nanoflie/Hover-v0", num_envs=n, vectorization_mode="vector_entry_point",
         physics="freeflight", config=cfg,
     )  # fmt: skip
-    singles = [gymnasium.make("nanoflie/Hover-v0", config=cfg).unwrapped for _ in range(n)]
+    singles = [
+        gymnasium.make("nanoflie/Hover-v0", config=cfg, physics="freeflight").unwrapped
+        for _ in range(n)
+    ]
     obs, _ = vec.reset(seed=seed)
     ref = np.array([e.reset(seed=seed + i)[0] for i, e in enumerate(singles)])
     assert np.array_equal(obs, ref)
@@ -136,7 +139,7 @@ def _long_interval_vehicle(physics: str):
     )  # fmt: skip
     from nanoflie.envs.options import RandomizationOptions, StartOptions, load_env_options
 
-    o = load_env_options({"physics": physics})
+    o = load_env_options(None, physics)
     rng = np.random.default_rng(5)
     start = sample_start(rng, (0.0, 0.0, 1.0), 0.0, StartOptions())
     params = sample_params(rng, RandomizationOptions(), o)
