@@ -23,8 +23,9 @@ from nanoflie.sim.crtp.service import CrtpService
 A, B = ("127.0.0.1", 40001), ("127.0.0.1", 40002)
 
 
-def ask(svc: CrtpService, addr, port: int, ch: int, payload: bytes) -> list[Packet]:
-    return [parse_packet(d).packet for _, d in svc.handle(Packet(port, ch, payload), addr, 0.0)]
+def ask(svc: CrtpService, addr, port: int, ch: int, payload: bytes,
+        now: float = 0.0) -> list[Packet]:
+    return [parse_packet(d).packet for _, d in svc.handle(Packet(port, ch, payload), addr, now)]
 
 
 def console_text(svc: CrtpService) -> dict:
@@ -41,25 +42,32 @@ def service():
     return fw, CrtpService(fw)
 
 
-def test_takeover_ends_the_first_clients_blocks_and_tells_it(service):
+def test_linking_takes_nothing_and_a_log_reset_ends_only_the_resetters_blocks(service):
     fw, svc = service
     roll = svc.log_toc.index_of("stabilizer.roll")
     ask(svc, A, 15, 1, b"")
     assert ask(svc, A, 5, 1, bytes((6, 1, 7)) + struct.pack("<H", roll))[0].payload[2] == 0
     ask(svc, A, 5, 1, bytes((3, 1, 1)))
-    ask(svc, B, 15, 1, b"")  # B links: a takeover
-    assert svc.client == B and svc.blocks.blocks == {} and svc.session.takeovers == 1
-    text = console_text(svc)
-    assert "127.0.0.1:40002 took over" in text[A] and "1 log block(s) were stopped" in text[A]
-    assert B not in text
+    ask(svc, A, 7, 0, b"\x0a" + struct.pack("<ffff", 0, 0, 0, 0.5))  # A commands: it owns
+    ask(svc, B, 15, 1, b"")  # B links, as cflib does: a log reset, the same block id 1
+    assert ask(svc, B, 5, 1, b"\x05")[0].payload == bytes((5, 0, 0))
+    assert ask(svc, B, 5, 1, bytes((6, 1, 7)) + struct.pack("<H", roll))[0].payload[2] == 0
+    assert svc.session.owner == A and svc.session.takeovers == 0
+    owners = sorted(b.owner for b in svc.logs.all_blocks())
+    assert owners == [A, B]  # one table per client: A's block 1 is still there
+    (addr, _), = svc.due_log_packets(0.02)
+    assert addr == A
+    assert B not in console_text(svc)
 
 
 def test_commands_from_a_non_owner_are_refused_counted_and_answered(service):
     fw, svc = service
     cf2 = fw.cf2
-    ask(svc, A, 15, 1, b"")
     ask(svc, B, 15, 1, b"")
+    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 0))  # B commands first: it owns
+    ask(svc, A, 15, 1, b"")
     console_text(svc)
+    fw.setpoints.clear()
     kp = svc.param_toc.index_of("pid_rate.roll_kp")
     fw.param_values["pid_rate.roll_kp"] = 250.0
     assert ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 40000)) == []
@@ -70,7 +78,7 @@ def test_commands_from_a_non_owner_are_refused_counted_and_answered(service):
     (w,) = ask(svc, A, 2, 2, struct.pack("<Hf", kp, 1.0))
     assert w.payload == struct.pack("<Hf", kp, 250.0)  # the value that stands
     (log,) = ask(svc, A, 5, 1, bytes((6, 2, 7, 0, 0)))
-    assert log.payload == bytes((6, 2, 8))  # ENOEXEC, which cflib knows
+    assert log.payload == bytes((6, 2, 0))  # log blocks are a reader's: served
     (mem,) = ask(svc, A, 4, 2, struct.pack("<BI", 0, 0) + b"xy")
     assert mem.payload[5] == 5  # EIO
     (arm,) = ask(svc, A, 9, 1, b"\x01\x01")
@@ -78,8 +86,8 @@ def test_commands_from_a_non_owner_are_refused_counted_and_answered(service):
     assert not fw.setpoints and not fw.setter_calls and not cf2.calls
     refused = svc.session.refused
     assert refused == {"setpoint": 2, "localization": 1, "high_level": 1, "param_write": 1,
-                       "log_control": 1, "mem_write": 1, "arming": 1}
-    assert svc.errors["not_owner"] == 8
+                       "mem_write": 1, "arming": 1}
+    assert svc.errors["not_owner"] == 7
     assert "refused" in console_text(svc)[A]  # told once ...
     ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 40000))
     assert console_text(svc) == {}  # ... not per packet
@@ -91,13 +99,28 @@ def test_commands_from_a_non_owner_are_refused_counted_and_answered(service):
     # the owner commands as before
     ask(svc, B, 7, 0, b"\x0a" + struct.pack("<ffff", 0, 0, 0, 0.5))
     assert len(cf2.named("set_setpoint")) == 1
+    assert svc.session.owner == B and svc.session.takeovers == 0
 
 
-def test_without_a_handshake_everyone_is_served(service):
+def test_the_first_commander_owns_until_it_stops_commanding(service):
     fw, svc = service
-    ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 1))
-    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 2))
-    assert len(fw.setpoints) == 2 and svc.session.refused == {}
+    ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 1), now=0.0)
+    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 2), now=0.1)  # A is active: refused
+    ask(svc, A, 15, 0, b"ping", now=1.9)  # A's link is alive, but it stopped commanding
+    assert [sp.thrust for sp in fw.setpoints] == [1] and svc.session.refused == {"setpoint": 1}
+    console_text(svc)
+    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 3), now=2.2)  # 2.2 s idle: a takeover
+    assert [sp.thrust for sp in fw.setpoints] == [1, 3]
+    assert svc.session.owner == B and svc.session.takeovers == 1
+    assert "now commands this Crazyflie" in console_text(svc)[A]
+
+
+def test_a_closed_link_gives_the_vehicle_up_at_once(service):
+    fw, svc = service
+    ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 1), now=0.0)
+    # A's link went silent (no ping for 0.6 s): a reconnect from a new socket takes over
+    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 2), now=0.6)
+    assert [sp.thrust for sp in fw.setpoints] == [1, 2] and svc.session.owner == B
 
 
 def test_unserved_ports_warn_once_each(caplog):
@@ -116,8 +139,12 @@ def test_unserved_ports_warn_once_each(caplog):
     assert stats.ignored == {"port_1_0": 2, "port_14_0": 1, "setpoint_hl_0": 2}
 
 
-def test_cflib_second_client_takes_over(tmp_path, caplog):
+def test_cflib_passive_second_client_leaves_the_first_in_command(tmp_path, caplog):
+    """Issue 28, item 3: B only connects and reads params; A keeps its log stream and its
+    setpoints. B's own setpoint is refused and B is told; once A closes its link B may fly."""
     cflib_crtp = pytest.importorskip("cflib.crtp")
+    import threading
+
     from cflib.crazyflie import Crazyflie
     from cflib.crazyflie.log import LogConfig
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
@@ -126,12 +153,12 @@ def test_cflib_second_client_takes_over(tmp_path, caplog):
     cflib_crtp.init_drivers()
     fw = FakeFirmware.with_standard_names()
     fw.cf2 = FakeCf2()
-    first_text: list[str] = []
+    second_text: list[str] = []
     samples: list[float] = []
+    streaming = threading.Event()
     with caplog.at_level(logging.WARNING, "nanoflie.sim.crtp.peer"), \
             CrtpPeer(fw, port=0) as peer:
         cf1 = Crazyflie(rw_cache=str(tmp_path))
-        cf1.console.receivedChar.add_callback(first_text.append)
         scf1 = SyncCrazyflie(peer.uri, cf=cf1)
         within(3.0, scf1.open_link)
         within(3.0, scf1.wait_for_params)
@@ -140,22 +167,35 @@ def test_cflib_second_client_takes_over(tmp_path, caplog):
         conf.data_received_cb.add_callback(lambda ts, data, c: samples.append(time.monotonic()))
         within(2.0, cf1.log.add_config, conf)
         within(2.0, conf.start)
+
+        def stream() -> None:
+            while not streaming.wait(0.05):
+                cf1.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.4)
+
+        feeder = threading.Thread(target=stream, daemon=True)
+        feeder.start()
         time.sleep(0.3)
         assert samples, "the first client's log did not start"
-        scf2 = SyncCrazyflie(peer.uri, cf=Crazyflie(rw_cache=str(tmp_path)))
+        cf2 = Crazyflie(rw_cache=str(tmp_path))
+        cf2.console.receivedChar.add_callback(second_text.append)
+        scf2 = SyncCrazyflie(peer.uri, cf=cf2)
         within(3.0, scf2.open_link)
         within(3.0, scf2.wait_for_params)
-        t_takeover = time.monotonic()
-        cf1.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.4)
-        scf2.cf.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.5)
+        t_linked = time.monotonic()
+        cf2.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.5)
         time.sleep(0.4)
-        stats = peer.stats()
-        within(5.0, scf2.close_link)
+        during = peer.stats()
+        streaming.set()
+        feeder.join(1.0)
         within(5.0, scf1.close_link)
-    text = "".join(first_text)
-    assert "took over this Crazyflie" in text and "refused" in text
-    assert not [t for t in samples if t > t_takeover + 0.1], "the first client's stream went on"
-    assert stats.takeovers == 1 and stats.refused.get("setpoint", 0) >= 1
+        time.sleep(0.7)  # A's link is silent now
+        cf2.commander.send_hover_setpoint(0.0, 0.0, 0.0, 0.6)
+        time.sleep(0.3)
+        after = peer.stats()
+        within(5.0, scf2.close_link)
+    assert [t for t in samples if t > t_linked + 0.2], "the first client's stream stopped"
+    assert during.takeovers == 0 and during.refused.get("setpoint", 0) >= 1
+    assert "refused" in "".join(second_text)
     heights = [sp.position.z for (sp,) in fw.cf2.named("set_setpoint")]
-    assert 0.5 in heights and pytest.approx(0.4) not in heights
-    assert any("took over" in r.getMessage() for r in caplog.records)
+    assert pytest.approx(0.4) in heights and 0.5 not in heights and pytest.approx(0.6) in heights
+    assert after.takeovers == 1

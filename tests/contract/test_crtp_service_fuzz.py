@@ -238,8 +238,10 @@ def _drive(steps, broken: bool = False) -> tuple[CrtpService, FakeFirmware, int]
 
 
 def _check_state(svc: CrtpService, fw: FakeFirmware) -> None:
-    assert len(svc.blocks.blocks) <= LOG_MAX_BLOCKS
-    assert svc.blocks.ops_in_use() <= LOG_MAX_OPS
+    assert len(svc.logs.tables) <= svc.logs.max_clients
+    for table in svc.logs.tables.values():  # the firmware's limits, per client
+        assert len(table.blocks) <= LOG_MAX_BLOCKS
+        assert table.ops_in_use() <= LOG_MAX_OPS
     assert len(svc.errors) + len(svc.ignored) <= MAX_COUNTER_KINDS
     for name, value in fw.param_values.items():
         assert math.isfinite(value), f"{name} took {value}"

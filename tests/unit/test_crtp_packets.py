@@ -320,9 +320,7 @@ def test_param_read_write_and_read_only():
     assert _ask(svc, 2, 2, struct.pack("<HB", ro, 7))[0].payload == struct.pack("<HB", ro, 2)
     assert fw.param_values["stabilizer.controller"] == 2 and svc.errors["param_read_only"] == 1
     assert _ask(svc, 2, 1, struct.pack("<H", 999))[0].payload == struct.pack("<HB", 999, 2)
-    update = svc.param_update_packet("pid_rate.roll_kp")
-    assert update is None  # no client yet
-    _ask(svc, 15, 1, [0])
+    # the write made ADDR the vehicle's commander: peer-initiated updates go to it
     addr, datagram = svc.param_update_packet("pid_rate.roll_kp")
     assert addr == ADDR and datagram[1:] == b"\x01" + struct.pack("<Hf", kp, 3.5)
 
@@ -341,8 +339,10 @@ def test_log_control_replies_and_stream():
     pk = parse_packet(datagram).packet
     assert (pk.port, pk.channel, pk.payload[0]) == (5, 2, 1)
     assert struct.unpack("<f", pk.payload[4:]) == (-1.25,)
-    _ask(svc, 15, 1, [0])  # a new connection drops the blocks
-    assert svc.blocks.blocks == {}
+    _ask(svc, 15, 1, [0])  # linking again keeps them: only a log reset drops them
+    assert len(svc.logs.all_blocks()) == 1
+    _ask(svc, 5, 1, [5])
+    assert svc.logs.all_blocks() == []
 
 
 def test_setpoints_are_forwarded_raw():

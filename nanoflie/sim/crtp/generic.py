@@ -11,6 +11,7 @@ remain_valid_ms]``.
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -128,7 +129,8 @@ def quat_decompress(comp: int) -> tuple[float, float, float, float]:
         value = F32(np.sqrt(0.5)) * F32(mag) / F32(mask)
         q[i] = -value if negbit else value
         sum_squares = F32(sum_squares + q[i] * q[i])
-    q[i_largest] = np.sqrt(F32(1.0) - sum_squares, dtype=F32)
+    rest = float(F32(1.0) - sum_squares)  # below 0 for three large components: NaN, as sqrtf
+    q[i_largest] = F32(math.sqrt(rest)) if rest >= 0.0 else F32(math.nan)
     return float(q[0]), float(q[1]), float(q[2]), float(q[3])
 
 

@@ -20,6 +20,7 @@ from nanoflie.sim.crtp.bridge import Cf2Surface
 
 ENOEXEC = 8
 EBUSY = 16
+EINVAL = 22  # a NaN or infinite argument: refused before it reaches the planner
 ALL_GROUPS = 0
 
 SET_GROUP_MASK, TAKEOFF, LAND, STOP, GO_TO, START_TRAJECTORY, DEFINE_TRAJECTORY = range(7)
@@ -53,6 +54,7 @@ class HlResult:
 
     reply: bytes
     problem: str | None = None
+    nonfinite: tuple[str, str, float] | None = None  # (what, field, value) of a refused one
 
 
 class HighLevelPort:
@@ -80,6 +82,10 @@ class HighLevelPort:
             return HlResult(_reply(payload, ENOEXEC),
                             f"{name} command of {len(data)} data bytes, needs {fmt.size}")
         fields = fmt.unpack_from(data)
+        for i, value in enumerate(fields):
+            if isinstance(value, float) and not math.isfinite(value):
+                return HlResult(_reply(payload, EINVAL), f"{name}: a non-finite value",
+                                (f"high-level {name}", f"float field {i + 1}", value))
         if command == SET_GROUP_MASK:
             self.set_group_mask(fields[0])
             return HlResult(_reply(payload, 0))

@@ -15,6 +15,7 @@ localization; the simulation has none and counts them.
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 
@@ -39,6 +40,17 @@ class LocalizationResult:
     replies: list[tuple[int, bytes]] = field(default_factory=list)  # (channel, payload)
     kind: str = ""
     problem: str | None = None
+    nonfinite: tuple[str, str, float] | None = None  # (what, field, value) of a refused one
+
+
+def _nonfinite(what: str, names: str, values: tuple[float, ...]) -> LocalizationResult | None:
+    """A refusal when one of ``values`` is NaN or infinite (the C would feed it to the
+    Kalman filter, whose state it poisons for good)."""
+    for name, value in zip(names.split(), values, strict=True):
+        if not math.isfinite(value):
+            return LocalizationResult(kind="nonfinite", problem=f"{what}: {name} = {value}",
+                                      nonfinite=(what, name, value))
+    return None
 
 
 def _mm(v: int) -> float:
@@ -61,7 +73,11 @@ class LocalizationPort:
         if channel == EXT_POSITION:
             if len(payload) < _POS.size:
                 return LocalizationResult(problem=f"extpos of {len(payload)} bytes, needs 12")
-            self.surface.extpos(*_POS.unpack_from(payload))
+            pos = _POS.unpack_from(payload)
+            refused = _nonfinite("external position", "x y z", pos)
+            if refused is not None:
+                return refused
+            self.surface.extpos(*pos)
             return LocalizationResult(kind="extpos")
         if channel == EXT_POSITION_PACKED:
             return self._packed_positions(payload)
@@ -82,7 +98,11 @@ class LocalizationPort:
         if kind == EXT_POSE:
             if len(p) < 1 + _POSE.size:
                 return LocalizationResult(problem=f"extpose of {len(p)} bytes, needs 29")
-            s.extpose(*_POSE.unpack_from(p, 1))
+            pose = _POSE.unpack_from(p, 1)
+            refused = _nonfinite("external pose", "x y z qx qy qz qw", pose)
+            if refused is not None:
+                return refused
+            s.extpose(*pose)
             return LocalizationResult(kind="extpose")
         if kind == EXT_POSE_PACKED:
             for i in range((len(p) - 1) // _POSE_ITEM.size):
@@ -90,7 +110,11 @@ class LocalizationPort:
                 if item_id != self.my_id:
                     self.others += 1
                     continue
-                s.extpose(_mm(x), _mm(y), _mm(z), *quat_decompress(quat))
+                q = quat_decompress(quat)
+                refused = _nonfinite("packed external pose", "qx qy qz qw", q)
+                if refused is not None:  # three large components: 1 - their squares < 0
+                    return refused
+                s.extpose(_mm(x), _mm(y), _mm(z), *q)
             return LocalizationResult(kind="extpose_packed")
         if kind == LPS_SHORT_LPP_PACKET:
             if len(p) < 2:

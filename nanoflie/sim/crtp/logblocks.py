@@ -182,3 +182,55 @@ def sample_block(
         stored = unpack_value(op.stored, pack_value(op.stored, raw))
         parts.append(pack_value(op.fetch, stored if stored is not None else 0.0))
     return b"".join(parts), failures
+
+
+MAX_LOG_CLIENTS = 8  # block tables kept at once (one per client address)
+LOG_CLIENT_EXPIRY_S = 5.0  # a client silent this long has closed its link (cflib pings at 10 Hz)
+
+
+class ClientLogBlocks:
+    """One :class:`LogBlocks` table per client address: every cflib numbers its blocks from
+    0 and resets the log on connect, so a second client's connect must not end the first
+    one's stream. At most ``max_clients`` tables; a table whose client has been silent for
+    ``expiry_s`` goes, and a new client beyond the limit replaces the one silent longest."""
+
+    def __init__(self, toc: Toc, max_clients: int = MAX_LOG_CLIENTS,
+                 expiry_s: float = LOG_CLIENT_EXPIRY_S):
+        self.toc = toc
+        self.max_clients = max_clients
+        self.expiry_s = expiry_s
+        self.tables: dict[tuple[str, int], LogBlocks] = {}
+        self._heard: dict[tuple[str, int], float] = {}
+
+    def heard(self, addr: tuple[str, int], now: float) -> None:
+        if addr in self.tables:
+            self._heard[addr] = now
+
+    def table(self, addr: tuple[str, int], now: float) -> LogBlocks:
+        """``addr``'s table, made on first use."""
+        table = self.tables.get(addr)
+        if table is None:
+            if len(self.tables) >= self.max_clients:
+                self.drop(min(self._heard, key=self._heard.__getitem__))
+            table = self.tables[addr] = LogBlocks(self.toc)
+        self._heard[addr] = now
+        return table
+
+    def drop(self, addr: tuple[str, int]) -> None:
+        self.tables.pop(addr, None)
+        self._heard.pop(addr, None)
+
+    def expire(self, now: float) -> None:
+        for addr in [a for a, t in self._heard.items() if now - t > self.expiry_s]:
+            self.drop(addr)
+
+    def all_blocks(self) -> list[LogBlock]:
+        return [b for table in self.tables.values() for b in table.blocks.values()]
+
+    def next_due(self) -> float | None:
+        dues = [d for d in (t.next_due() for t in self.tables.values()) if d is not None]
+        return min(dues) if dues else None
+
+    def pop_due(self, now: float) -> list[LogBlock]:
+        self.expire(now)
+        return [b for table in self.tables.values() for b in table.pop_due(now)]

@@ -13,11 +13,11 @@ import struct
 from typing import TYPE_CHECKING
 
 from nanoflie.sim.crtp import generic as gen
-from nanoflie.sim.crtp import logblocks as lb
 from nanoflie.sim.crtp.high_level import EBUSY, HighLevelPort
 from nanoflie.sim.crtp.localization import LocalizationPort
 from nanoflie.sim.crtp.memory import MemoryPort, trajectory_memory
 from nanoflie.sim.crtp.packets import Packet, Port
+from nanoflie.sim.firmware.cf2.guard import setpoint_fields
 
 if TYPE_CHECKING:
     from nanoflie.sim.crtp.service import Address, CrtpService
@@ -42,8 +42,6 @@ def is_command(pk: Packet) -> bool:
         return ch == 2 or (ch == 3 and p[:1] in (b"\x00", b"\x03", b"\x05"))
     if pk.port == Port.MEM:
         return ch == 2
-    if pk.port == Port.LOG:
-        return ch == 1
     if pk.port == Port.SUPERVISOR:
         return ch == SUP_COMMAND and p[:1] in (bytes((SUP_ARM,)), bytes((SUP_RECOVER,)))
     return False
@@ -104,7 +102,7 @@ class ModernPorts:
         return [] if result.reply is None else [(Port.MEM, *result.reply)]
 
     # -- generic commander (7) ----------------------------------------------------------
-    def generic(self, pk: Packet) -> Out:
+    def generic(self, pk: Packet, addr: Address) -> Out:
         svc, cf2 = self.svc, self.svc.cf2
         if pk.channel not in (0, 1):
             return svc.unserved(pk, "channels 0 (setpoints) and 1 (meta commands) are")
@@ -126,6 +124,9 @@ class ModernPorts:
         except gen.DecodeError as exc:
             svc.error("bad_setpoint", str(exc))
             return []
+        name = gen.TYPE_NAMES.get(pk.payload[0], f"type {pk.payload[0]}")
+        if svc.refuse_nonfinite(f"{name} setpoint", setpoint_fields(decoded.setpoint), addr):
+            return []
         svc.setpoints += 1
         if not decoded.known:  # the firmware sends the cleared setpoint on: motors stop
             svc.error("unknown_setpoint_type", f"generic setpoint type {pk.payload[0]}: sent as "
@@ -134,7 +135,7 @@ class ModernPorts:
         return []
 
     # -- high-level commander (8) -------------------------------------------------------
-    def high_level(self, pk: Packet) -> Out:
+    def high_level(self, pk: Packet, addr: Address) -> Out:
         if self.hl is None:
             return self.svc.unserved(pk, "the thesis-era firmware has no high-level commander")
         try:
@@ -142,12 +143,14 @@ class ModernPorts:
         except Exception as exc:
             self.svc.error("bridge_high_level", repr(exc))
             return [(Port.SETPOINT_HL, pk.channel, (pk.payload + bytes(3))[:3] + bytes((EBUSY,)))]
-        if result.problem is not None:
+        if result.nonfinite is not None:
+            self.svc.refuse_nonfinite(result.nonfinite[0], [result.nonfinite[1:]], addr)
+        elif result.problem is not None:
             self.svc.error("high_level", result.problem)
         return [(Port.SETPOINT_HL, pk.channel, result.reply)] if result.reply else []
 
     # -- localization (6) ---------------------------------------------------------------
-    def localization(self, pk: Packet) -> Out:
+    def localization(self, pk: Packet, addr: Address) -> Out:
         if self.loc is None:
             return self.svc.unserved(pk, "the thesis-era firmware has no localization service")
         try:
@@ -155,7 +158,9 @@ class ModernPorts:
         except Exception as exc:
             self.svc.error("bridge_localization", repr(exc))
             return []
-        if result.problem is not None:
+        if result.nonfinite is not None:
+            self.svc.refuse_nonfinite(result.nonfinite[0], [result.nonfinite[1:]], addr)
+        elif result.problem is not None:
             self.svc.error("localization", result.problem)
         return [(Port.LOCALIZATION, ch, payload) for ch, payload in result.replies]
 
@@ -208,8 +213,6 @@ class ModernPorts:
             return [(Port.PARAM, c, payload) for c, payload in out]
         if pk.port == Port.MEM:
             return [(Port.MEM, *self.memory.refuse_write(p))]
-        if pk.port == Port.LOG and p:
-            return [(Port.LOG, 1, bytes((p[0], p[1] if len(p) > 1 else 0, lb.ENOEXEC)))]
         if pk.port == Port.SETPOINT_HL and p and self.hl is not None:
             return [(Port.SETPOINT_HL, ch, (p + bytes(3))[:3] + bytes((EBUSY,)))]
         if pk.port == Port.SUPERVISOR:

@@ -207,7 +207,7 @@ class CrtpPeer:
     def stats(self) -> PeerStats:
         with self._lock:
             svc = self.service
-            blocks = svc.blocks.blocks.values()
+            blocks = svc.logs.all_blocks()
             return PeerStats(
                 packets_in=self._packets_in,
                 packets_out=self._packets_out,

@@ -33,6 +33,7 @@ from nanoflie.sim.crtp.toc import (
     Toc,
     build_toc,
 )
+from nanoflie.sim.firmware.cf2.guard import first_nonfinite
 
 __all__ = ["ERANGE", "Address", "CrtpService", "Reply", "ServiceConfig"]
 
@@ -82,11 +83,12 @@ class CrtpService:
         self.log_toc: Toc = build_toc("log", [(v.name, v.ctype, False) for v in log_vars])
         self._log_getters = [v.get for v in log_vars]
         self.param = ParamPort(bridge.parameters(), self.error)
-        self.blocks = lb.LogBlocks(self.log_toc)
+        self.logs = lb.ClientLogBlocks(self.log_toc)  # one block table per client
         self.session = Session()
         self.console = ConsoleStream()
         self._notices: deque[tuple[Address, bytes]] = deque(maxlen=MAX_NOTICE_PACKETS)
         self._warned: set[str] = set()
+        self._told_nonfinite: set[str] = set()
         self.connections = 0
         self.setpoints = 0
         self.log_packets = 0
@@ -96,8 +98,8 @@ class CrtpService:
     # -- compatibility views ----------------------------------------------------------
     @property
     def client(self) -> Address | None:
-        """The session's owner: the address that linked last."""
-        return self.session.owner
+        """The address in command, or before anyone commanded the one that linked last."""
+        return self.session.reader
 
     @property
     def params(self) -> list[Parameter]:
@@ -146,7 +148,22 @@ class CrtpService:
         self.error("not_owner", f"{kind} from {addr[0]}:{addr[1]}, which does not own the "
                    f"session ({self._owner_text()} does)")
         if self.session.refuse(addr, kind):
-            self.notify(addr, refusal_notice(self.session.owner))
+            self.notify(addr, refusal_notice(self.session.owner, self.session.lease_s))
+
+    def refuse_nonfinite(self, what: str, named, addr: Address) -> bool:
+        """True when a value in ``named`` ((name, value) pairs) is NaN or infinite: the packet
+        is then refused, counted as ``nonfinite``, logged, and told once on the console."""
+        bad = first_nonfinite(named)
+        if bad is None:
+            return False
+        value = dict(named)[bad]
+        self.error("nonfinite", f"{what} from {addr[0]}:{addr[1]} with {bad} = {value}: "
+                   "refused (a NaN or inf must not reach the controller or the estimator)")
+        if what not in self._told_nonfinite:
+            self._told_nonfinite.add(what)
+            self.console.write(f"nanoflie: refused a {what}: {bad} is {value}; every "
+                               "non-finite one is dropped\n")
+        return True
 
     def _owner_text(self) -> str:
         owner = self.session.owner
@@ -154,9 +171,13 @@ class CrtpService:
 
     # -- dispatch -----------------------------------------------------------------
     def handle(self, pk: Packet, addr: Address, now: float) -> list[Reply]:
-        if not self.session.may_command(addr) and modern.is_command(pk):
+        self.session.heard(addr, now)
+        self.logs.heard(addr, now)
+        if modern.is_command(pk) and not self.session.may_command(addr, now):
             out = self.ports.refused(pk, addr)
         else:
+            if modern.is_command(pk):
+                self._claim(addr, now)
             handler = _HANDLERS.get(pk.port)
             if handler is None:
                 self.unserved(pk)
@@ -182,17 +203,21 @@ class CrtpService:
         return []
 
     def new_connection(self, addr: Address) -> None:
-        """``addr`` linked: it owns the session from now on (docs/crtp.md, "Sessions")."""
-        blocks = len(self.blocks.blocks)
-        previous = self.session.handshake(addr)
+        """``addr`` linked. Linking takes nothing: commands do (docs/crtp.md, "Sessions")."""
+        self.session.handshake(addr)
         self.connections += 1
-        self.blocks.reset()
-        if previous is not None:
-            self.notify(previous, takeover_notice(addr, blocks))
-            if self.on_warning is not None:
-                self.on_warning("session", f"client {addr[0]}:{addr[1]} took over from "
-                                f"{previous[0]}:{previous[1]}; its {blocks} log block(s) "
-                                "stopped and it was told on its console")
+
+    def _claim(self, addr: Address, now: float) -> None:
+        """``addr`` commands: it owns the vehicle; a takeover is told, logged and counted."""
+        idle_s = now - self.session.last_command
+        previous = self.session.command(addr, now)
+        if previous is None:
+            return
+        self.notify(previous, takeover_notice(addr, idle_s))
+        if self.on_warning is not None:
+            self.on_warning("session", f"client {addr[0]}:{addr[1]} now commands the vehicle; "
+                            f"{previous[0]}:{previous[1]} had not commanded for {idle_s:.1f} s "
+                            "and was told on its console")
 
     # -- platform (13) ------------------------------------------------------------
     def _platform(self, pk: Packet, addr: Address, now: float):
@@ -259,8 +284,8 @@ class CrtpService:
             self.error("truncated", "log control packet without a command")
             return []
         cmd = p[0]
-        if cmd == LOG_RESET:
-            self.blocks.reset()
+        if cmd == LOG_RESET:  # this client's blocks only: another's stream goes on
+            self.logs.drop(addr)
             return [(Port.LOG, 1, bytes((LOG_RESET, 0, 0)))]
         if len(p) < 2:
             self.error("truncated", f"log control command {cmd} without a block id")
@@ -272,30 +297,31 @@ class CrtpService:
         return [(Port.LOG, 1, bytes((cmd, block, err)))]
 
     def _log_control(self, cmd: int, block: int, p: bytes, addr: Address, now: float) -> int:
+        blocks = self.logs.table(addr, now)
         if cmd in (LOG_CREATE_V2, LOG_CREATE_V1):
             entries = lb.parse_entries(p[2:], v2=cmd == LOG_CREATE_V2)
-            return self.blocks.create(block, entries, addr)
+            return blocks.create(block, entries, addr)
         if cmd in (LOG_APPEND_V2, LOG_APPEND_V1):
-            return self.blocks.append(block, lb.parse_entries(p[2:], v2=cmd == LOG_APPEND_V2))
+            return blocks.append(block, lb.parse_entries(p[2:], v2=cmd == LOG_APPEND_V2))
         if cmd == LOG_START:
             if len(p) < 3:
                 return lb.EINVAL
-            return self.blocks.start(block, p[2] * 10, now)
+            return blocks.start(block, p[2] * 10, now)
         if cmd == LOG_START_V2:
             period = read_u16(p, 2)
-            return lb.EINVAL if period is None else self.blocks.start(block, period, now)
+            return lb.EINVAL if period is None else blocks.start(block, period, now)
         if cmd == LOG_STOP:
-            return self.blocks.stop(block)
+            return blocks.stop(block)
         if cmd == LOG_DELETE:
-            return self.blocks.delete(block)
+            return blocks.delete(block)
         return lb.ENOEXEC
 
     def next_log_due(self) -> float | None:
-        return self.blocks.next_due()
+        return self.logs.next_due()
 
     def due_log_packets(self, now: float) -> list[Reply]:
         out = []
-        due = self.blocks.pop_due(now)
+        due = self.logs.pop_due(now)
         if not due:
             return out
         try:
@@ -327,7 +353,7 @@ class CrtpService:
                 text = ""
             if text:
                 self.console.write(text)
-        owner = self.session.owner
+        owner = self.session.reader
         if owner is not None and self.console.pending():
             packets = self.console.take(CONSOLE_BURST)
             out += [(owner, build_packet(Port.CONSOLE, 0, d)) for d in packets]
@@ -362,6 +388,9 @@ class CrtpService:
         if sp is None:
             self.error("truncated", f"RPYT setpoint of {len(pk.payload)} bytes, needs 14")
             return []
+        if self.refuse_nonfinite("RPYT setpoint", (("roll", sp.roll_deg), ("pitch", sp.pitch_deg),
+                                                   ("yawrate", sp.yawrate_deg_s)), addr):
+            return []
         self.setpoints += 1
         try:
             self.bridge.on_setpoint(sp.roll_deg, sp.pitch_deg, sp.yawrate_deg_s, sp.thrust)
@@ -377,9 +406,9 @@ _HANDLERS = {
     Port.PARAM: CrtpService._param,
     Port.COMMANDER: CrtpService._commander,
     Port.MEM: lambda svc, pk, addr, now: svc.ports.mem(pk),
-    Port.COMMANDER_GENERIC: lambda svc, pk, addr, now: svc.ports.generic(pk),
+    Port.COMMANDER_GENERIC: lambda svc, pk, addr, now: svc.ports.generic(pk, addr),
     Port.SUPERVISOR: lambda svc, pk, addr, now: svc.ports.supervisor(pk),
     Port.CONSOLE: lambda svc, pk, addr, now: svc.unserved(pk, "console output runs downlink"),
-    Port.LOCALIZATION: lambda svc, pk, addr, now: svc.ports.localization(pk),
-    Port.SETPOINT_HL: lambda svc, pk, addr, now: svc.ports.high_level(pk),
+    Port.LOCALIZATION: lambda svc, pk, addr, now: svc.ports.localization(pk, addr),
+    Port.SETPOINT_HL: lambda svc, pk, addr, now: svc.ports.high_level(pk, addr),
 }

@@ -1,50 +1,86 @@
 """Who may command the simulated Crazyflie: the session policy (docs/crtp.md, "Sessions").
 
-The client that linked last owns the vehicle. A link handshake (the link-control source
-request, 15:1, which cflib sends once when it connects) from a new address is a takeover: the
-previous owner's log blocks end, it is told so on its console, and the takeover is logged and
-counted. A quick reconnect from a new socket therefore just works, and a client that is still
-running learns why its stream stopped.
+A real Crazyflie has one radio link, and it runs whatever arrives on it. Over UDP many clients
+can talk to one vehicle at once, so the peer keeps one of them in command: ownership goes with
+commands, not connections.
 
-While an owner exists, packets from any other address that would change the vehicle
-(setpoints, high-level commands, external positions, param and memory writes, log block
-commands, arming) are refused, counted by kind, and answered so cflib never waits forever; the
-refused address is told once on its console. Queries (TOCs, param reads, memory reads,
-platform, echo) are answered for everyone. Emergency stops are served from any address. Until
-the first handshake there is no owner and every address is served, as before sessions existed.
+- **Commands** (setpoints, high-level commands, external positions, param and memory writes,
+  arming) claim the vehicle. The first address to command owns it, and each of its commands
+  renews the claim.
+- **Reading never takes a vehicle.** Linking (the 15:1 handshake), TOCs, param and memory
+  reads, log blocks (one table per client), console, platform and echo are served for everyone
+  and change no ownership. A cfclient opened to watch a flight, or a monitoring script
+  restarted, leaves the flying client in command.
+- **While the owner is active**, commands from any other address are refused, counted by kind,
+  and answered so cflib never waits forever; the refused address is told once on its console.
+  The owner is active while it has commanded within ``lease_s`` and its link is alive (any
+  packet within ``alive_s``: cflib pings every 100 ms while its link is open).
+- **A takeover** happens when another address commands after the owner stopped commanding
+  (``lease_s``) or closed its link (``alive_s``): the new address owns the vehicle, the previous
+  owner is told on its console, the takeover is logged and counted. A quick reconnect from a
+  new socket therefore takes over as soon as the old link is silent.
+- Emergency stops are served from any address.
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
 Address = tuple[str, int]
 
+LEASE_S = 2.0  # the supervisor's watchdog: without setpoints for 2 s the motors stop anyway
+ALIVE_S = 0.5  # five of cflib's 100 ms pings
+
 
 @dataclass
 class Session:
-    owner: Address | None = None
+    lease_s: float = LEASE_S
+    alive_s: float = ALIVE_S
+    owner: Address | None = None  # the address in command
+    linked: Address | None = None  # the address that linked last
+    last_command: float = -math.inf  # when the owner last commanded
+    last_heard: float = -math.inf  # when the owner last sent anything
     takeovers: int = 0
     refused: Counter[str] = field(default_factory=Counter)
     _told: set[Address] = field(default_factory=set)
 
-    def may_command(self, addr: Address) -> bool:
-        return self.owner is None or addr == self.owner
+    def heard(self, addr: Address, now: float) -> None:
+        """Any packet from ``addr`` at ``now``."""
+        if addr == self.owner:
+            self.last_heard = now
 
-    def handshake(self, addr: Address) -> Address | None:
-        """``addr`` linked; returns the previous owner it took over from (or None)."""
+    def may_command(self, addr: Address, now: float) -> bool:
+        return addr == self.owner or not self.owner_active(now)
+
+    def owner_active(self, now: float) -> bool:
+        return (self.owner is not None and now - self.last_command <= self.lease_s
+                and now - self.last_heard <= self.alive_s)
+
+    def command(self, addr: Address, now: float) -> Address | None:
+        """``addr`` commanded (``may_command`` said yes): it owns the vehicle from now on.
+        Returns the previous owner when this was a takeover."""
         previous = self.owner
-        self.owner = addr
-        self._told.discard(addr)
+        self.owner, self.last_command, self.last_heard = addr, now, now
         if previous is not None and previous != addr:
             self.takeovers += 1
+            self._told.discard(addr)
             return previous
         return None
 
+    def handshake(self, addr: Address) -> None:
+        """``addr`` linked: it becomes the console's reader when nobody commands."""
+        self.linked = addr
+
+    @property
+    def reader(self) -> Address | None:
+        """Who gets the firmware's console and param updates: the owner, else the last to link."""
+        return self.owner if self.owner is not None else self.linked
+
     def refuse(self, addr: Address, kind: str) -> bool:
         """Count a refused ``kind`` from ``addr``; True the first time ``addr`` is refused
-        since it last owned the link (the one time it is told why)."""
+        since it last owned the vehicle (the one time it is told why)."""
         self.refused[kind] += 1
         if addr in self._told or len(self._told) > 1024:
             return False
@@ -52,12 +88,13 @@ class Session:
         return True
 
 
-def takeover_notice(new: Address, blocks: int) -> str:
-    return (f"nanoflie: client {new[0]}:{new[1]} took over this Crazyflie; "
-            f"your {blocks} log block(s) were stopped. Reconnect to take it back.\n")
+def takeover_notice(new: Address, idle_s: float) -> str:
+    return (f"nanoflie: client {new[0]}:{new[1]} now commands this Crazyflie (this client had "
+            f"sent no command for {idle_s:.1f} s); commands from here are refused while it "
+            "does. Your log blocks go on.\n")
 
 
-def refusal_notice(owner: Address | None) -> str:
+def refusal_notice(owner: Address | None, lease_s: float) -> str:
     who = "another client" if owner is None else f"{owner[0]}:{owner[1]}"
-    return (f"nanoflie: refused: {who} owns this Crazyflie now; commands from this "
-            "client are ignored. Reconnect to take over.\n")
+    return (f"nanoflie: refused: {who} commands this Crazyflie; commands from this client are "
+            f"ignored until it has sent none for {lease_s:.1f} s or closed its link.\n")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from nanoflie.sim.firmware.cf2.filters import INT16_MAX_F, F
+from nanoflie.sim.firmware.cf2.guard import to_int
 from nanoflie.sim.firmware.cf2.pid import Pid
 
 ATTITUDE_RATE = 500  # Hz, stabilizer_types.h
@@ -36,12 +37,13 @@ YAW_MAX_DELTA = 0.0
 
 
 def saturate_signed_int16(value: np.float32) -> int:
-    """``saturateSignedInt16``: clamp to [-32767, 32767] (not -32768), then truncate."""
+    """``saturateSignedInt16``: clamp to [-32767, 32767] (not -32768), then truncate; NaN
+    (which the clamps let through) converts to 0, as the STM32's ``VCVT`` does."""
     if value > INT16_MAX_F:
         return 32767
     if value < -INT16_MAX_F:
         return -32767
-    return int(value)  # toward zero, as the C cast
+    return to_int(value)  # toward zero, as the C cast
 
 
 def _pid(gains: tuple[float, float, float, float, float]) -> Pid:

@@ -117,6 +117,11 @@ class Commander:
             self._stop_high_level()
         return True
 
+    def clear(self) -> None:
+        """Back to the null setpoint at the disable priority (a faulted loop's reset)."""
+        self._setpoint = Setpoint()
+        self.priority = PRIORITY_DISABLE
+
     def relax_priority(self) -> None:
         """``commanderRelaxPriority`` (the notify-setpoints-stop meta command)."""
         self._tell_state(self.last_state)

@@ -32,6 +32,7 @@ from nanoflie.sim.firmware.cf2.filters import (
     F,
     atan2f,
 )
+from nanoflie.sim.firmware.cf2.guard import wrap_deg
 from nanoflie.sim.firmware.cf2.position import POSITION_RATE, PositionController
 from nanoflie.sim.firmware.cf2.stack import FirmwareVariable
 from nanoflie.sim.firmware.cf2.types import (
@@ -48,7 +49,6 @@ RATE_MAIN_LOOP = 1000
 ATTITUDE_UPDATE_DT = F(1.0) / F(ATTITUDE_RATE)
 
 _180 = F(180.0)
-_360 = F(360.0)
 _DEG_PER_RAD = _180 / M_PI_F
 _RAD_PER_DEG = M_PI_F / _180
 
@@ -59,12 +59,11 @@ def rate_do_execute(rate_hz: int, tick: int) -> bool:
 
 
 def cap_angle(angle: np.float32) -> np.float32:
-    """``capAngle``: wrap degrees into [-180, 180]."""
-    while angle > _180:
-        angle = angle - _360
-    while angle < -_180:
-        angle = angle + _360
-    return angle
+    """``capAngle``: wrap degrees into [-180, 180], without the C loop that never ends for
+    infinity or a float32 beyond 2**33 (:func:`~nanoflie.sim.firmware.cf2.guard.wrap_deg`)."""
+    if -_180 <= angle <= _180:
+        return angle
+    return wrap_deg(angle)
 
 
 def quat_to_yaw_deg(q: Quaternion) -> np.float32:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+from nanoflie.sim.firmware.cf2.guard import setpoint_nonfinite
 from nanoflie.sim.firmware.cf2.types import Setpoint, StabMode, State, TrajPoint, Vec3
 
 TRAJECTORY_MEMORY_SIZE = 4096
@@ -49,6 +50,8 @@ class HighLevelCommander:
         self.is_blocked = False
         self.pos, self.vel, self.yaw = Vec3(), Vec3(), 0.0  # last setpoint (yaw in rad)
         self._trajectory = None
+        self.invalid_evaluations = 0  # plans disabled for a non-finite goal beyond x
+        self.last_invalid = ""  # the setpoint field that was not finite
 
     # -- the stabilizer's side ---------------------------------------------------------------
     def get_setpoint(self, t: float, state: State, step: int) -> Setpoint | None:
@@ -74,6 +77,12 @@ class HighLevelCommander:
         m.x = m.y = m.z = StabMode.ABS
         m.roll = m.pitch = m.quat = StabMode.DISABLE
         m.yaw = StabMode.ABS
+        bad = setpoint_nonfinite(sp)
+        if bad is not None:  # the C checks x only; any other NaN or inf is as invalid
+            self.invalid_evaluations += 1
+            self.last_invalid = bad
+            p.disable()
+            return None
         self.pos, self.vel, self.yaw = _vec(ev.pos), _vec(ev.vel), ev.yaw
         return sp
 

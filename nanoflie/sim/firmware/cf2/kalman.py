@@ -372,6 +372,9 @@ class KalmanEstimator:
         self.queue.append(m)
 
     def enqueue_position(self, x: float, y: float, z: float, std: float) -> None:
+        if not all(math.isfinite(v) for v in (x, y, z, std)):
+            self.dropped += 1  # never into the state (the stack refuses these first)
+            return
         self._enqueue(("position", (x, y, z), std))
 
     def enqueue_pose(
@@ -381,6 +384,9 @@ class KalmanEstimator:
         std_pos: float,
         std_quat: float,
     ) -> None:
+        if not all(math.isfinite(v) for v in (*pos, *quat_xyzw, std_pos, std_quat)):
+            self.dropped += 1
+            return
         self._enqueue(("pose", pos, quat_xyzw, std_pos, std_quat))
 
     def step(self, now_ms: int, flying: bool) -> State:
@@ -417,7 +423,11 @@ class KalmanEstimator:
         self.state = core.externalize(self.acc_latest)
 
     def _within_bounds(self) -> bool:
+        """``kalmanSupervisorIsStateWithinBounds``, which also fails a NaN or infinite state
+        or quaternion here (the C's comparisons let NaN through and it stays for good)."""
         S = self.core.S
+        if not (np.isfinite(S).all() and np.isfinite(self.core.q).all()):
+            return False
         for i in range(3):
             if self.max_position > 0 and abs(S[X + i]) > self.max_position:
                 return False

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nanoflie.sim.firmware.cf2.filters import ZERO, F, cbrtf, sqrtf
+from nanoflie.sim.firmware.cf2.guard import to_int
 from nanoflie.sim.firmware.cf2.types import Control
 
 UINT16_MAX = 65535
@@ -69,10 +70,11 @@ class MotorOutputs:
 
 def legacy(control: Control) -> Motors:
     """``powerDistributionLegacy``: (m1, m2, m3, m4) int32 thrust counts."""
-    r = F(int(F(control.roll) / _HALF_DIVISOR))  # int16_t r = roll / 2.0f
-    p = F(int(F(control.pitch) / _HALF_DIVISOR))
+    r = F(to_int(F(control.roll) / _HALF_DIVISOR))  # int16_t r = roll / 2.0f
+    p = F(to_int(F(control.pitch) / _HALF_DIVISOR))
     t, y = F(control.thrust), F(control.yaw)
-    return (int(t - r + p + y), int(t - r - p - y), int(t + r - p + y), int(t + r + p - y))
+    return (to_int(t - r + p + y), to_int(t - r - p - y), to_int(t + r - p + y),
+            to_int(t + r + p - y))
 
 
 def compensate_battery_voltage(
@@ -103,7 +105,7 @@ def filter_supply_voltage(filtered: float, measured: float) -> np.float32:
 
 def battery_compensation(uncapped: Motors, supply_voltage: float, enabled: bool = True) -> Motors:
     """``batteryCompensation`` on four counts (float results truncated to int32)."""
-    m = [int(compensate_battery_voltage(u, supply_voltage, enabled)) for u in uncapped]
+    m = [to_int(compensate_battery_voltage(u, supply_voltage, enabled)) for u in uncapped]
     return (m[0], m[1], m[2], m[3])
 
 

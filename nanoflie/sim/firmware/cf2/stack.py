@@ -16,9 +16,11 @@ degrees unless a name says ``_rad``. Every method is called with the vehicle's l
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+from nanoflie.sim.firmware.cf2.guard import first_nonfinite, setpoint_fields, to_int
 from nanoflie.sim.firmware.cf2.types import Control, SensorData, Setpoint, State, Vec3
 
 # commander.h: the priorities of the setpoint sources (the firmware's values: a CRTP
@@ -32,6 +34,7 @@ ESTIMATOR_AUTO, ESTIMATOR_COMPLEMENTARY, ESTIMATOR_KALMAN = 0, 1, 2
 ESTIMATOR_NAMES = {ESTIMATOR_COMPLEMENTARY: "Complementary", ESTIMATOR_KALMAN: "Kalman"}
 CONTROLLER_AUTO, CONTROLLER_PID = 0, 1
 SIMULATOR_NOTE = "(nanoflie sim)"  # after the release in the version string
+EINVAL = 22  # newlib's errno: a high-level command with a NaN or infinite argument
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,10 @@ class Cf2Stack:
         self.motor_req = (0, 0, 0, 0)  # motor.m1req..m4req (battery-compensated, uncapped)
         self.motor_pwm = (0, 0, 0, 0)
         self.idle_thrust_param = 0  # powerDist.idleThrust (forced to 0 without arming)
+        self.refused_inputs: Counter[str] = Counter()  # non-finite inputs dropped, by kind
+        self.faults: Counter[str] = Counter()  # exceptions in the loop, by type (see tick)
+        self._told: set[str] = set()  # kinds already explained on the console
+        self._hl_invalid_seen = 0
         self._print(f"ESTIMATOR: Using {ESTIMATOR_NAMES[self.estimator]} (1) estimator\n")
         self._print("CONTROLLER: Using PID (1) controller\n")
         self._print(console.AFTER_INIT)
@@ -142,12 +149,19 @@ class Cf2Stack:
     def receive_rpyt(
         self, t: float, roll: float, pitch_wire: float, yawrate: float, thrust: int
     ) -> None:
-        """A legacy 3:0 setpoint as on the wire (``crtp_commander_rpyt.c``)."""
+        """A legacy 3:0 setpoint as on the wire (``crtp_commander_rpyt.c``). A NaN or
+        infinite angle or rate is refused (:meth:`refuse_nonfinite`)."""
+        if self.refuse_nonfinite("RPYT setpoint", (("roll", roll), ("pitch", pitch_wire),
+                                                   ("yawrate", yawrate))):
+            return
         sp = self.rpyt.decode(roll, pitch_wire, yawrate, thrust, self.commander.priority)
         self.commander.set_setpoint(t, sp, PRIORITY_LOWLEVEL)
 
     def set_setpoint(self, t: float, setpoint: Setpoint, priority: int = PRIORITY_LOWLEVEL) -> None:
-        """``commanderSetSetpoint``: a decoded generic setpoint (``crtp_commander_generic.c``)."""
+        """``commanderSetSetpoint``: a decoded generic setpoint (``crtp_commander_generic.c``).
+        One with a NaN or infinite field is refused (:meth:`refuse_nonfinite`)."""
+        if self.refuse_nonfinite("setpoint", setpoint_fields(setpoint)):
+            return
         self.commander.set_setpoint(t, setpoint, priority)
 
     def notify_setpoints_stop(self, t: float, remain_valid_ms: int) -> None:
@@ -165,6 +179,8 @@ class Cf2Stack:
         relative: bool = False,
     ) -> int:
         """COMMAND_TAKEOFF_2 (``relative``: the height is above the current one)."""
+        if self._hl_refused("takeoff", height_m, duration_s, yaw_deg):
+            return EINVAL
         h = height_m + self.hl.pos.z if relative else height_m
         return self.hl.takeoff(t, h, _rad(yaw_deg), duration_s)
 
@@ -176,17 +192,23 @@ class Cf2Stack:
         yaw_deg: float | None,
         relative: bool = False,
     ) -> int:
+        if self._hl_refused("land", height_m, duration_s, yaw_deg):
+            return EINVAL
         h = self.hl.pos.z - height_m if relative else height_m
         return self.hl.land(t, h, _rad(yaw_deg), duration_s)
 
     def hl_takeoff_with_velocity(
         self, t: float, height_m: float, relative: bool, yaw_deg: float | None, velocity_m_s: float
     ) -> int:
+        if self._hl_refused("takeoff", height_m, velocity_m_s, yaw_deg):
+            return EINVAL
         return self.hl.takeoff_with_velocity(t, height_m, relative, _rad(yaw_deg), velocity_m_s)
 
     def hl_land_with_velocity(
         self, t: float, height_m: float, relative: bool, yaw_deg: float | None, velocity_m_s: float
     ) -> int:
+        if self._hl_refused("land", height_m, velocity_m_s, yaw_deg):
+            return EINVAL
         return self.hl.land_with_velocity(t, height_m, relative, _rad(yaw_deg), velocity_m_s)
 
     def hl_go_to(
@@ -200,6 +222,8 @@ class Cf2Stack:
         relative: bool,
         linear: bool = False,
     ) -> int:
+        if self._hl_refused("go to", x, y, z, yaw_deg, duration_s):
+            return EINVAL
         return self.hl.go_to(t, Vec3(x, y, z), math.radians(yaw_deg), duration_s, relative, linear)
 
     def hl_stop(self, t: float) -> int:
@@ -218,6 +242,8 @@ class Cf2Stack:
     ) -> int:
         """COMMAND_SPIRAL: an arc of ``angle_rad`` from the last setpoint, the radius going
         from ``radius0_m`` to ``radius_f_m`` while climbing ``ascent_m``."""
+        if self._hl_refused("spiral", angle_rad, radius0_m, radius_f_m, ascent_m, duration_s):
+            return EINVAL
         return self.hl.spiral(
             t, angle_rad, radius0_m, radius_f_m, ascent_m, duration_s, sideways, clockwise
         )
@@ -236,6 +262,8 @@ class Cf2Stack:
         relative_yaw: bool,
         reversed_: bool,
     ) -> int:
+        if self._hl_refused("start trajectory", time_scale):
+            return EINVAL
         return self.hl.start_trajectory(
             t, trajectory_id, time_scale, relative, relative_yaw, reversed_
         )
@@ -248,7 +276,10 @@ class Cf2Stack:
 
     # -- localization (port 6) ------------------------------------------------------------------
     def extpos(self, t: float, x: float, y: float, z: float) -> None:
-        """``extPositionHandler``: queue a position with ``locSrv.extPosStdDev``."""
+        """``extPositionHandler``: queue a position with ``locSrv.extPosStdDev``. A NaN or
+        infinite coordinate is refused: the C would put it in the Kalman state for good."""
+        if self.refuse_nonfinite("external position", (("x", x), ("y", y), ("z", z))):
+            return
         self.ext_pos[:] = (x, y, z)
         self.ext_pose[:3] = (x, y, z)
         self.kalman.enqueue_position(x, y, z, self.ext_pos_std)
@@ -257,7 +288,11 @@ class Cf2Stack:
     def extpose(
         self, t: float, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float
     ) -> None:
-        """``extPoseHandler``: queue a pose with both std devs of ``locSrv``."""
+        """``extPoseHandler``: queue a pose with both std devs of ``locSrv`` (a NaN or
+        infinite component is refused, as for :meth:`extpos`)."""
+        if self.refuse_nonfinite("external pose", zip(("x", "y", "z", "qx", "qy", "qz", "qw"),
+                                                      (x, y, z, qx, qy, qz, qw), strict=True)):
+            return
         self.ext_pose[:] = (x, y, z, qx, qy, qz, qw)
         self.kalman.enqueue_pose((x, y, z), (qx, qy, qz, qw), self.ext_pos_std, self.ext_quat_std)
         self.ext_tick_ms = _ms(t)
@@ -306,6 +341,27 @@ class Cf2Stack:
     def _print(self, text: str) -> None:
         self._console.append(text)
 
+    def refuse_nonfinite(self, kind: str, named: Iterable[tuple[str, float | None]]) -> bool:
+        """True when a value in ``named`` is NaN or infinite: the input of ``kind`` is then
+        dropped, counted in :attr:`refused_inputs`, and explained on the console once."""
+        bad = first_nonfinite(named)
+        if bad is None:
+            return False
+        self.refused_inputs[kind] += 1
+        self._tell(kind, f"nanoflie: refused a {kind}: {bad} is not finite (NaN or inf); "
+                   "dropped, as every such input from now on\n")
+        return True
+
+    def _hl_refused(self, command: str, *values: float | None) -> bool:
+        return self.refuse_nonfinite(f"high-level {command}",
+                                     ((f"argument {i + 1}", v) for i, v in enumerate(values)))
+
+    def _tell(self, key: str, text: str) -> None:
+        """Console ``text`` the first time ``key`` comes up."""
+        if key not in self._told:
+            self._told.add(key)
+            self._print(text)
+
     def take_console(self) -> str:
         """Console text printed since the last call (the banner first), to go out on port 0."""
         text = "".join(self._console)
@@ -321,7 +377,27 @@ class Cf2Stack:
     # -- the loop -------------------------------------------------------------------------------
     def tick(self, t: float) -> None:
         """One 500 Hz stabilizer tick, run by the onboard firmware once the gyro is
-        calibrated (the firmware's loop waits for it)."""
+        calibrated (the firmware's loop waits for it).
+
+        An exception inside the tick (a port bug, or an input no guard foresaw) is what a
+        failed assert is on the vehicle: the loop stops the motors and clears the commander,
+        the fault is counted in :attr:`faults` and told once per type on the console, and
+        the next tick runs again, so the simulation and its server go on."""
+        try:
+            self._tick(t)
+        except Exception as exc:  # the simulated vehicle must never take the process down
+            self._fault(t, exc)
+
+    def _fault(self, t: float, exc: Exception) -> None:
+        name = type(exc).__name__
+        self.faults[name] += 1
+        self._tell(f"fault {name}", f"nanoflie: firmware fault at t={t:.3f} s ({name}: "
+                   f"{str(exc)[:120]}): motors stopped, setpoint cleared\n")
+        self.motor_pwm = (0, 0, 0, 0)
+        self.commander.clear()
+        self.setpoint = Setpoint()
+
+    def _tick(self, t: float) -> None:
         if not self.started:
             self.started = True
             self._print("STAB: Starting stabilizer loop\n")
@@ -334,6 +410,10 @@ class Cf2Stack:
         self.hl.block(not can_fly)
         if can_fly:
             hl_sp = self.hl.get_setpoint(t, self.state, step)
+            if self.hl.invalid_evaluations != self._hl_invalid_seen:
+                self._hl_invalid_seen = self.hl.invalid_evaluations
+                self._tell("hl invalid", "nanoflie: the high-level plan gave a non-finite "
+                           f"{self.hl.last_invalid}; the plan was disabled\n")
             if hl_sp is not None:
                 self.commander.set_setpoint(t, hl_sp, PRIORITY_HIGHLEVEL)
         sp = self.commander.get_setpoint(self.state)
@@ -376,7 +456,7 @@ class Cf2Stack:
         uncapped = self._legacy(self.control)
         v = self.vbat
         if v > 2.0:
-            req = tuple(int(m * 4.2 / v) for m in uncapped)
+            req = tuple(to_int(m * 4.2 / v) for m in uncapped)
         else:
             req = uncapped
         self.motor_req = req
