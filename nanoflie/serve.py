@@ -160,6 +160,7 @@ class SimServer:
         self.skipped_s = 0.0
         self._sim_offset = 0.0  # sim time minus wall elapsed, after skips
         self._last_skip_warning = -math.inf
+        self.faults: dict[str, int] = {}  # exceptions while stepping, by type
 
     def _unix_of(self, t: float) -> float:
         """Sim time ``t`` on this host's wall clock (``time.time()``): now, less how long ago
@@ -265,16 +266,25 @@ class SimServer:
         return target
 
     def _advance(self, target: float) -> None:
-        """Step to ``target``, stopping at each mocap sample and sending due arrivals."""
+        """Step to ``target``, stopping at each mocap sample and sending due arrivals.
+
+        An exception while stepping (which no client input should cause: the firmware's
+        inputs are guarded, and its tick stops the motors on a fault) is logged with its
+        traceback once per type and counted in ``faults``; the loop goes on with the next
+        tick, so one bad step never takes the server and its clients down."""
         v = self.stepper
         eps = self.endpoints
         while True:
             t_next = min(min(e.next_event_t() for e in eps), target)
-            with self.lock:
-                if t_next > v.t + 0.5 * v.dt:
-                    v.step_until(t_next)
-                for e in eps:
-                    e.tick(v.t)
+            try:
+                with self.lock:
+                    if t_next > v.t + 0.5 * v.dt:
+                        v.step_until(t_next)
+                    for e in eps:
+                        e.tick(v.t)
+            except Exception as exc:  # the server must outlive any one step
+                self._fault(exc)
+                return
             for e in eps:
                 e.send(v.t)
             if t_next >= target - 1e-12:
@@ -282,6 +292,13 @@ class SimServer:
         if self.realtime and self._wall0 is not None:
             lag = time.monotonic() - self._wall0 + self._sim_offset - v.t
             self.max_step_lag_s = max(self.max_step_lag_s, lag)
+
+    def _fault(self, exc: Exception) -> None:
+        name = type(exc).__name__
+        self.faults[name] = self.faults.get(name, 0) + 1
+        if self.faults[name] == 1:
+            logger.error("serve: stepping raised %s at sim t=%.3f s; serving on (further %s "
+                         "are counted, not logged)", name, self.stepper.t, name, exc_info=exc)
 
     def _sleep_until_next(self, tick: float, stop: threading.Event) -> None:
         assert self._wall0 is not None

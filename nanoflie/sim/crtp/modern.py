@@ -12,6 +12,8 @@ from __future__ import annotations
 import struct
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from nanoflie.sim.crtp import generic as gen
 from nanoflie.sim.crtp.high_level import EBUSY, HighLevelPort
 from nanoflie.sim.crtp.localization import LocalizationPort
@@ -139,7 +141,8 @@ class ModernPorts:
         if self.hl is None:
             return self.svc.unserved(pk, "the thesis-era firmware has no high-level commander")
         try:
-            result = self.hl.handle(pk.payload)
+            with np.errstate(all="ignore"):  # a plan from 1e38 overflows silently, as in C
+                result = self.hl.handle(pk.payload)
         except Exception as exc:
             self.svc.error("bridge_high_level", repr(exc))
             return [(Port.SETPOINT_HL, pk.channel, (pk.payload + bytes(3))[:3] + bytes((EBUSY,)))]

@@ -88,7 +88,7 @@ class CrtpService:
         self.console = ConsoleStream()
         self._notices: deque[tuple[Address, bytes]] = deque(maxlen=MAX_NOTICE_PACKETS)
         self._warned: set[str] = set()
-        self._told_nonfinite: set[str] = set()
+        self._told_nonfinite: set[tuple[str, Address]] = set()
         self.connections = 0
         self.setpoints = 0
         self.log_packets = 0
@@ -159,8 +159,8 @@ class CrtpService:
         value = dict(named)[bad]
         self.error("nonfinite", f"{what} from {addr[0]}:{addr[1]} with {bad} = {value}: "
                    "refused (a NaN or inf must not reach the controller or the estimator)")
-        if what not in self._told_nonfinite:
-            self._told_nonfinite.add(what)
+        if (what, addr) not in self._told_nonfinite and len(self._told_nonfinite) < 1024:
+            self._told_nonfinite.add((what, addr))  # once per kind for each client
             self.console.write(f"nanoflie: refused a {what}: {bad} is {value}; every "
                                "non-finite one is dropped\n")
         return True

@@ -20,6 +20,8 @@ from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+import numpy as np
+
 from nanoflie.sim.firmware.cf2.guard import first_nonfinite, setpoint_fields, to_int
 from nanoflie.sim.firmware.cf2.types import Control, SensorData, Setpoint, State, Vec3
 
@@ -384,7 +386,8 @@ class Cf2Stack:
         the fault is counted in :attr:`faults` and told once per type on the console, and
         the next tick runs again, so the simulation and its server go on."""
         try:
-            self._tick(t)
+            with np.errstate(all="ignore"):  # float32 overflow and NaN are silent, as in C
+                self._tick(t)
         except Exception as exc:  # the simulated vehicle must never take the process down
             self._fault(t, exc)
 
