@@ -67,6 +67,7 @@ class ServeOptions:
     tick_s: float = bounded(0.005, 0.001, 0.1, "wall-clock stepping period")
     max_catch_up_s: float = bounded(0.25, 0.01, 10.0, "further behind: skip ahead, warn")
     subscription_timeout_s: float = bounded(5.0, 0.1, 600.0, "mocap subscriber expiry")
+    max_subscribers: int = bounded(64, 1, 4096, "per mocap or truth stream, per vehicle")
     peer: PeerOptions = bounded(PeerOptions())
     spacing_m: float = bounded(0.5, 0.1, 5.0, "a swarm's start line, along world y")
     downwash: DownwashOptions = bounded(DownwashOptions())  # between a swarm's vehicles
@@ -150,7 +151,7 @@ class SimServer:
                 scenario, v, rs, self.lock, host,
                 tuple(None if p is None else (p + k if p else 0)
                       for p in (port, mocap_port, truth_port)),
-                o.peer, o.subscription_timeout_s, self._unix_of,
+                o.peer, o.subscription_timeout_s, self._unix_of, o.max_subscribers,
             )
             for k, (v, rs) in enumerate(zip(self.vehicles, streams, strict=True))
         ]

@@ -29,6 +29,7 @@ from nanoflie.serve_streams import ServeSensors
 from nanoflie.sim.crtp.peer import CrtpPeer, PeerOptions
 from nanoflie.sim.crtp.sim_bridge import SimFirmwareBridge
 from nanoflie.sim.mocap import MocapOptions, MocapSource
+from nanoflie.stream_servers import MAX_SUBSCRIBERS
 
 logger = logging.getLogger(__name__)
 
@@ -50,6 +51,7 @@ class VehicleEndpoint:
         peer_options: PeerOptions,
         subscription_timeout_s: float,
         unix_of: Callable[[float], float],
+        max_subscribers: int = MAX_SUBSCRIBERS,
     ):
         self.scenario, self.vehicle, self.host = scenario, vehicle, host
         self.bridge = SimFirmwareBridge(vehicle, lock)
@@ -67,6 +69,8 @@ class VehicleEndpoint:
         self._subscribers: dict[tuple[str, int], float] = {}
         self._truth_subscribers: dict[tuple[str, int], float] = {}
         self._seq = 0
+        self.max_subscribers = max_subscribers  # per stream: the loop's thread sends to each
+        self.refused_subscribers = 0
         self._next_truth_t = 0.0
         self.mocap_sent = 0
         self.truth_sent = 0
@@ -193,28 +197,43 @@ class VehicleEndpoint:
                 logger.debug("truth send to %s failed: %r", addr, exc)
 
     def serve_requests(self) -> None:
-        """New and renewed subscriptions to the mocap and truth streams."""
-        _serve_requests(self._mocap_sock, self._subscribers)
+        """New and renewed subscriptions to the mocap and truth streams, at most
+        ``max_subscribers`` each (the sends run on the simulation's thread; the sockets are
+        non-blocking, so a subscriber that does not read costs a failed send, never a wait)."""
         now = time.monotonic()
+        self._subscribers = {
+            a: t for a, t in self._subscribers.items() if now - t < self._timeout_s
+        }
         self._truth_subscribers = {
             a: t for a, t in self._truth_subscribers.items() if now - t < self._timeout_s
         }
-        _serve_requests(self._truth_sock, self._truth_subscribers)
+        for sock, subs in ((self._mocap_sock, self._subscribers),
+                           (self._truth_sock, self._truth_subscribers)):
+            refused = _serve_requests(sock, subs, self.max_subscribers)
+            if refused and self.refused_subscribers % 1000 == 0:  # the first, then 1 in 1000
+                logger.warning("%d subscribers on udp %s:%d already; refused %d more",
+                               self.max_subscribers, *sock.getsockname()[:2], refused)
+            self.refused_subscribers += refused
 
 
-def _serve_requests(sock: socket.socket | None, subscribers: dict) -> None:
+def _serve_requests(sock: socket.socket | None, subscribers: dict, limit: int) -> int:
+    """Take the pending subscription datagrams; returns how many were refused (full)."""
+    refused = 0
     if sock is None:
-        return
+        return refused
     while True:
         readable, _, _ = select.select([sock], [], [], 0.0)
         if not readable:
-            return
+            return refused
         try:
             _, addr = sock.recvfrom(256)
         except (BlockingIOError, InterruptedError):
-            return
+            return refused
         except OSError:
             continue
         if addr not in subscribers:
+            if len(subscribers) >= limit:
+                refused += 1
+                continue
             logger.info("subscriber %s:%d on %s:%d", *addr, *sock.getsockname())
         subscribers[addr] = time.monotonic()

@@ -13,6 +13,12 @@
   with its own sender thread and a short queue (a slow client loses its oldest frames).
 - :class:`UdpPublisher`: datagrams to subscribers, who subscribe by sending any datagram and
   expire after ``subscription_timeout_s`` without renewal (as the mocap stream).
+
+Everything is bounded: at most :data:`MAX_STREAM_CLIENTS` connections per TCP or HTTP server
+(one more is answered and closed, and counted in ``refused``), at most :data:`MAX_SUBSCRIBERS`
+per UDP stream, a client that takes nothing for :data:`CLIENT_TIMEOUT_S` is dropped, and
+:meth:`close` returns within about :data:`CLOSE_S` whatever the clients do (their sockets are
+shut down first, so a thread blocked on a client that does not read wakes up at once).
 """
 
 from __future__ import annotations
@@ -33,6 +39,52 @@ from nanoflie.hardware.streams import VIDEO_PATHS, encode_pgm_frame, video_url
 logger = logging.getLogger(__name__)
 
 BOUNDARY = b"nanoflieframe"
+MAX_STREAM_CLIENTS = 32  # connections (and so threads) per video or depth server
+MAX_SUBSCRIBERS = 64  # per UDP stream: the sends run on the simulation's thread
+CLIENT_TIMEOUT_S = 5.0  # a connected client that takes nothing this long is dropped
+CLOSE_S = 1.0  # close() waits this long in all for the client threads
+
+
+def _limit_notice(what: str, kind: str, limit: int, refused: int) -> None:
+    """The first refusal, then every 100th, is logged."""
+    if refused % 100 == 1:
+        logger.warning("%s stream: %d %s already; refused one more (%d refused so far)",
+                       what, limit, kind, refused)
+
+
+class _BoundedHttpServer(ThreadingHTTPServer):
+    """A thread per connection, at most ``max_clients`` of them: one more gets a 503."""
+
+    daemon_threads = True
+    block_on_close = False
+
+    def __init__(self, address, handler, max_clients: int) -> None:
+        super().__init__(address, handler)
+        self.max_clients = max_clients
+        self._slots = threading.BoundedSemaphore(max_clients)
+        self.refused = 0
+
+    def process_request(self, request, client_address) -> None:
+        if not self._slots.acquire(blocking=False):
+            self.refused += 1
+            _limit_notice("video", "connections", self.max_clients, self.refused)
+            try:
+                request.sendall(b"HTTP/1.0 503 Service Unavailable\r\nContent-Length: 0\r\n\r\n")
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
 
 
 def _bind_error(what: str, host: str, port: int, exc: OSError) -> LinkError:
@@ -45,15 +97,17 @@ def _bind_error(what: str, host: str, port: int, exc: OSError) -> LinkError:
 class VideoHttpServer:
     """Serves the newest grey frame to ``cv2.VideoCapture`` clients (see the module docstring)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, jpeg_quality: int = 95) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, jpeg_quality: int = 95,
+                 max_clients: int = MAX_STREAM_CLIENTS) -> None:
         self.host, self._port_req = host, port
+        self.max_clients = max_clients
         self.jpeg_quality = int(jpeg_quality)
         self._cond = threading.Condition()
         self._seq = -1
         self._image: np.ndarray | None = None
         self._encoded: dict[str, tuple[int, bytes]] = {}
         self._closed = False
-        self._httpd: ThreadingHTTPServer | None = None
+        self._httpd: _BoundedHttpServer | None = None
         self._thread: threading.Thread | None = None
         self.clients = 0
         self.frames_sent = 0
@@ -72,6 +126,8 @@ class VideoHttpServer:
         owner = self
 
         class Handler(BaseHTTPRequestHandler):
+            timeout = CLIENT_TIMEOUT_S  # no request line, or no frame taken, for this long
+
             def log_message(self, fmt: str, *args: object) -> None:
                 logger.debug("video http: " + fmt, *args)
 
@@ -79,10 +135,9 @@ class VideoHttpServer:
                 owner._serve_client(self)
 
         try:
-            httpd = ThreadingHTTPServer((self.host, self._port_req), Handler)
+            httpd = _BoundedHttpServer((self.host, self._port_req), Handler, self.max_clients)
         except OSError as exc:
             raise _bind_error("video", self.host, self._port_req, exc) from exc
-        httpd.daemon_threads = True
         self._httpd = httpd
         self._thread = threading.Thread(
             target=httpd.serve_forever, args=(0.1,), name="VideoHttpServer", daemon=True
@@ -101,6 +156,11 @@ class VideoHttpServer:
         if self._thread is not None:
             self._thread.join(2.0)
             self._thread = None
+
+    @property
+    def refused(self) -> int:
+        """Connections turned away because ``max_clients`` were connected."""
+        return 0 if self._httpd is None else self._httpd.refused
 
     def publish(self, image: np.ndarray) -> None:
         """Make ``image`` ((H, W) uint8) the newest frame; clients get it when they are ready."""
@@ -180,12 +240,16 @@ class TcpFramePublisher:
     """Sends each published byte string to every connected TCP client."""
 
     def __init__(
-        self, what: str, host: str = "127.0.0.1", port: int = 0, queue_frames: int = 2
+        self, what: str, host: str = "127.0.0.1", port: int = 0, queue_frames: int = 2,
+        max_clients: int = MAX_STREAM_CLIENTS,
     ) -> None:
         self.what, self.host, self._port_req = what, host, port
         self.queue_frames = queue_frames
+        self.max_clients = max_clients
+        self.refused = 0  # connections turned away: max_clients were connected
         self._sock: socket.socket | None = None
         self._clients: list[queue.Queue[bytes | None]] = []
+        self._conns: set[socket.socket] = set()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -229,10 +293,21 @@ class TcpFramePublisher:
                 conn, addr = self._sock.accept()
             except (TimeoutError, OSError):
                 continue
+            with self._lock:
+                full = len(self._clients) >= self.max_clients
+                if full:
+                    self.refused += 1
+            if full:
+                _limit_notice(self.what, "clients", self.max_clients, self.refused)
+                conn.close()
+                continue
             logger.info("%s client %s:%d", self.what, *addr[:2])
+            conn.settimeout(CLIENT_TIMEOUT_S)  # a client that does not read is dropped
             q: queue.Queue[bytes | None] = queue.Queue(self.queue_frames)
             with self._lock:
                 self._clients.append(q)
+                self._conns.add(conn)
+            self._threads = [th for th in self._threads if th.is_alive()]
             self._spawn(self._send_loop, f"{self.what}-send", conn, q)
 
     def _send_loop(self, conn: socket.socket, q: queue.Queue[bytes | None]) -> None:
@@ -253,6 +328,7 @@ class TcpFramePublisher:
             with self._lock:
                 if q in self._clients:
                     self._clients.remove(q)
+                self._conns.discard(conn)
             conn.close()
 
     def publish(self, data: bytes) -> None:
@@ -271,6 +347,7 @@ class TcpFramePublisher:
                         pass
 
     def close(self) -> None:
+        """Stop; returns within about :data:`CLOSE_S` even with clients that do not read."""
         self._stop.set()
         with self._lock:
             for q in self._clients:
@@ -278,8 +355,15 @@ class TcpFramePublisher:
                     q.put_nowait(None)
                 except queue.Full:
                     pass
+            conns = list(self._conns)
+        for conn in conns:  # wakes a sender blocked on a full socket buffer
+            try:
+                conn.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+        deadline = time.monotonic() + CLOSE_S
         for th in self._threads:
-            th.join(1.0)
+            th.join(max(0.0, deadline - time.monotonic()))
         if self._sock is not None:
             self._sock.close()
             self._sock = None
@@ -289,10 +373,13 @@ class UdpPublisher:
     """Datagrams to subscribers; call :meth:`serve_requests` often (non-blocking)."""
 
     def __init__(
-        self, what: str, host: str = "127.0.0.1", port: int = 0, subscription_timeout_s: float = 5.0
+        self, what: str, host: str = "127.0.0.1", port: int = 0,
+        subscription_timeout_s: float = 5.0, max_subscribers: int = MAX_SUBSCRIBERS,
     ) -> None:
         self.what, self.host, self._port_req = what, host, port
         self.subscription_timeout_s = subscription_timeout_s
+        self.max_subscribers = max_subscribers
+        self.refused = 0  # subscriptions turned away: max_subscribers were subscribed
         self._sock: socket.socket | None = None
         self.subscribers: dict[tuple[str, int], float] = {}
         self.sent = 0
@@ -335,6 +422,10 @@ class UdpPublisher:
             except OSError:
                 continue
             if addr not in self.subscribers:
+                if len(self.subscribers) >= self.max_subscribers:
+                    self.refused += 1
+                    _limit_notice(self.what, "subscribers", self.max_subscribers, self.refused)
+                    continue
                 logger.info("%s subscriber %s:%d", self.what, *addr[:2])
             self.subscribers[addr] = now
 

@@ -130,7 +130,12 @@ def test_connect_log_param_setpoint_and_reconnect(peer, firmware, tmp_path, reco
     }
     scf2, reconnect_s = connect(peer.uri, tmp_path)
     record_property("reconnect_s", reconnect_s)
-    assert peer.stats().connections == 2 and peer.stats().log_blocks == 0
+    assert peer.stats().connections == 2
+    # the closed client's blocks end once its link has been silent (its pings stopped)
+    deadline = time.monotonic() + 15.0
+    while peer.stats().log_blocks:
+        assert time.monotonic() < deadline, "the closed client's log blocks never ended"
+        time.sleep(0.1)
     host_hz, _, _ = log_rate(scf2, 20, 1.0)
     assert host_hz == pytest.approx(50.0, rel=0.1)
     within(5.0, scf2.close_link)

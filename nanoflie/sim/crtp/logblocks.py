@@ -185,7 +185,7 @@ def sample_block(
 
 
 MAX_LOG_CLIENTS = 8  # block tables kept at once (one per client address)
-LOG_CLIENT_EXPIRY_S = 5.0  # a client silent this long has closed its link (cflib pings at 10 Hz)
+LOG_CLIENT_EXPIRY_S = 3.0  # a client silent this long has closed its link (cflib pings at 10 Hz)
 
 
 class ClientLogBlocks:
