@@ -57,6 +57,7 @@ class _BoundedHttpServer(ThreadingHTTPServer):
 
     daemon_threads = True
     block_on_close = False
+    request_queue_size = 64  # socketserver's 5 would stall connects before they are refused
 
     def __init__(self, address, handler, max_clients: int) -> None:
         super().__init__(address, handler)
@@ -275,7 +276,7 @@ class TcpFramePublisher:
         except OSError as exc:
             sock.close()
             raise _bind_error(self.what, self.host, self._port_req, exc) from exc
-        sock.listen(8)
+        sock.listen(64)
         sock.settimeout(0.1)
         self._sock = sock
         self._spawn(self._accept, f"{self.what}-accept")
