@@ -71,6 +71,7 @@ class VehicleEndpoint:
         self._seq = 0
         self.max_subscribers = max_subscribers  # per stream: the loop's thread sends to each
         self.refused_subscribers = 0
+        self._next_refusal_log = 1
         self._next_truth_t = 0.0
         self.mocap_sent = 0
         self.truth_sent = 0
@@ -210,10 +211,12 @@ class VehicleEndpoint:
         for sock, subs in ((self._mocap_sock, self._subscribers),
                            (self._truth_sock, self._truth_subscribers)):
             refused = _serve_requests(sock, subs, self.max_subscribers)
-            if refused and self.refused_subscribers % 1000 == 0:  # the first, then 1 in 1000
-                logger.warning("%d subscribers on udp %s:%d already; refused %d more",
-                               self.max_subscribers, *sock.getsockname()[:2], refused)
             self.refused_subscribers += refused
+            if refused and self.refused_subscribers >= self._next_refusal_log:
+                self._next_refusal_log = 10 * self.refused_subscribers  # 1, 10+, 100+, ...
+                logger.warning("%d subscribers on udp %s:%d already; %d refused so far",
+                               self.max_subscribers, *sock.getsockname()[:2],
+                               self.refused_subscribers)
 
 
 def _serve_requests(sock: socket.socket | None, subscribers: dict, limit: int) -> int:
