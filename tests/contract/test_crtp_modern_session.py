@@ -64,7 +64,7 @@ def test_commands_from_a_non_owner_are_refused_counted_and_answered(service):
     fw, svc = service
     cf2 = fw.cf2
     ask(svc, B, 15, 1, b"")
-    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 0))  # B commands first: it owns
+    ask(svc, B, 3, 0, struct.pack("<fffH", 0, 0, 0, 20000))  # B commands first: it owns
     ask(svc, A, 15, 1, b"")
     console_text(svc)
     fw.setpoints.clear()
@@ -113,6 +113,16 @@ def test_the_first_commander_owns_until_it_stops_commanding(service):
     assert [sp.thrust for sp in fw.setpoints] == [1, 3]
     assert svc.session.owner == B and svc.session.takeovers == 1
     assert "now commands this Crazyflie" in console_text(svc)[A]
+
+
+def test_a_stop_gives_the_vehicle_up(service):
+    fw, svc = service
+    ask(svc, A, 7, 0, b"\x0a" + struct.pack("<ffff", 0, 0, 0, 0.5), now=0.0)
+    ask(svc, A, 3, 0, struct.pack("<fffH", 0, 0, 0, 0), now=0.1)  # close_link's goodbye
+    ask(svc, A, 15, 0, b"ping", now=0.2)
+    ask(svc, B, 7, 0, b"\x0a" + struct.pack("<ffff", 0, 0, 0, 0.7), now=0.3)
+    assert svc.session.owner == B and svc.session.refused == {}
+    assert "had stopped it" in console_text(svc)[A]
 
 
 def test_a_closed_link_gives_the_vehicle_up_at_once(service):

@@ -49,6 +49,19 @@ def is_command(pk: Packet) -> bool:
     return False
 
 
+def is_stop(pk: Packet) -> bool:
+    """A stop (zero-thrust RPYT, stop setpoint, high-level stop): the sender gives the
+    vehicle up (session.py)."""
+    p, ch = pk.payload, pk.channel
+    if pk.port == Port.COMMANDER:
+        return ch == 0 and len(p) >= 14 and p[12:14] == b"\x00\x00"
+    if pk.port == Port.COMMANDER_GENERIC:
+        return ch == 0 and p[:1] == b"\x00"
+    if pk.port == Port.SETPOINT_HL:
+        return p[:1] == b"\x03"
+    return False
+
+
 class ModernPorts:
     def __init__(self, svc: CrtpService):
         self.svc = svc

@@ -183,6 +183,8 @@ class CrtpService:
                 self.unserved(pk)
                 return []
             out = handler(self, pk, addr, now)
+            if modern.is_stop(pk):
+                self.session.release(addr)
         return [(addr, build_packet(port, ch, payload)) for port, ch, payload in out]
 
     def handle_null(self, datagram: bytes, addr: Address) -> list[Reply]:
@@ -215,9 +217,8 @@ class CrtpService:
             return
         self.notify(previous, takeover_notice(addr, idle_s))
         if self.on_warning is not None:
-            self.on_warning("session", f"client {addr[0]}:{addr[1]} now commands the vehicle; "
-                            f"{previous[0]}:{previous[1]} had not commanded for {idle_s:.1f} s "
-                            "and was told on its console")
+            self.on_warning("session", f"client {addr[0]}:{addr[1]} now commands the vehicle "
+                            f"after {previous[0]}:{previous[1]}, which was told on its console")
 
     # -- platform (13) ------------------------------------------------------------
     def _platform(self, pk: Packet, addr: Address, now: float):

@@ -15,10 +15,13 @@ commands, not connections.
   and answered so cflib never waits forever; the refused address is told once on its console.
   The owner is active while it has commanded within ``lease_s`` and its link is alive (any
   packet within ``alive_s``: cflib pings every 100 ms while its link is open).
+- **A stop gives the vehicle up**: a zero-thrust RPYT setpoint (what cflib's ``close_link``
+  sends), a stop setpoint or a high-level stop from the owner ends its claim at once.
 - **A takeover** happens when another address commands after the owner stopped commanding
-  (``lease_s``) or closed its link (``alive_s``): the new address owns the vehicle, the previous
-  owner is told on its console, the takeover is logged and counted. A quick reconnect from a
-  new socket therefore takes over as soon as the old link is silent.
+  (``lease_s``), closed its link (``alive_s``) or sent a stop: the new address owns the
+  vehicle, the previous owner is told on its console, the takeover is logged and counted. A
+  quick reconnect from a new socket therefore takes over at once (cflib's ``close_link``
+  sends a stop) or as soon as the old link is silent.
 - Emergency stops are served from any address.
 """
 
@@ -69,6 +72,11 @@ class Session:
             return previous
         return None
 
+    def release(self, addr: Address) -> None:
+        """``addr`` sent a stop: if it owns the vehicle, anyone may command it from now on."""
+        if addr == self.owner:
+            self.last_command = -math.inf
+
     def handshake(self, addr: Address) -> None:
         """``addr`` linked: it becomes the console's reader when nobody commands."""
         self.linked = addr
@@ -89,9 +97,10 @@ class Session:
 
 
 def takeover_notice(new: Address, idle_s: float) -> str:
+    why = (f"sent no command for {idle_s:.1f} s or closed its link" if math.isfinite(idle_s)
+           else "stopped it")
     return (f"nanoflie: client {new[0]}:{new[1]} now commands this Crazyflie (this client had "
-            f"sent no command for {idle_s:.1f} s); commands from here are refused while it "
-            "does. Your log blocks go on.\n")
+            f"{why}); commands from here are refused while it does. Your log blocks go on.\n")
 
 
 def refusal_notice(owner: Address | None, lease_s: float) -> str:
