@@ -170,6 +170,33 @@ def test_hover_setpoint_holds_height_and_extpos_holds_position(flight, record_pr
     assert rmse < TOL_M
 
 
+def test_a_passive_second_client_leaves_the_flight_alone(flight, tmp_path, record_property):
+    """Issue 28, item 3: while this client hovers on the high-level commander and its extpos,
+    a second cflib links and reads every param. Before, its link took the vehicle: the extpos
+    were refused and the vehicle fell from 0.5 m to the floor."""
+    hl, srv = flight.cf.high_level_commander, flight.srv
+    hl.takeoff(HEIGHT_M, 2.0)
+    flight.settle(2.5)
+    refused_before = dict(srv.peer.stats().refused)
+    scf2 = SyncCrazyflie(srv.uri, cf=Crazyflie(rw_cache=str(tmp_path)))
+    within(10.0, scf2.open_link)
+    within(10.0, scf2.wait_for_params)
+    heights = flight.settle(2.0)[:, 2]
+    stats = srv.peer.stats()
+    within(5.0, scf2.close_link)  # its goodbye (0, 0, 0, 0) setpoint is refused: A flies on
+    heights = np.concatenate([heights, flight.settle(1.0)[:, 2]])
+    after = srv.peer.stats().refused
+    hl.land(0.0, 2.0)
+    down = flight.settle(2.5)[-1]
+    hl.stop()
+    record_property("height_while_the_second_client_read_m", [float(heights.min()),
+                                                               float(heights.max())])
+    assert np.abs(heights - HEIGHT_M).max() < TOL_M
+    assert stats.refused == refused_before and stats.takeovers == 0
+    assert after.get("setpoint", 0) == refused_before.get("setpoint", 0) + 1
+    assert down[2] < TOL_M
+
+
 def test_emergency_stop_cuts_the_motors_within_50_ms(flight, record_property):
     cf, srv = flight.cf, flight.srv
     for _ in range(20):

@@ -153,6 +153,7 @@ class CrtpService:
     def refuse_nonfinite(self, what: str, named, addr: Address) -> bool:
         """True when a value in ``named`` ((name, value) pairs) is NaN or infinite: the packet
         is then refused, counted as ``nonfinite``, logged, and told once on the console."""
+        named = list(named)
         bad = first_nonfinite(named)
         if bad is None:
             return False
