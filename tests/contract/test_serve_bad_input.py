@@ -112,45 +112,47 @@ def test_a_huge_finite_yaw_rate_does_not_hang_cap_angle(srv):
     _send(srv.peer.port, [bytes((0x7C, 0))])  # stop setpoint
 
 
-def _shapes() -> list[bytes]:
+HL_SHAPES = [  # takeoff 2, go to 2, spiral, takeoff with velocity
+    ("<BBff?f", (7, 0, 0.5, 0.0, False, 2.0)),
+    ("<BBBBfffff", (12, 0, 0, 0, 0.0, 0.0, 0.5, 0.0, 2.0)),
+    ("<BBBBfffff", (11, 0, 0, 0, 1.0, 0.1, 0.1, 0.0, 2.0)),
+    ("<BBf?f?f", (9, 0, 0.5, True, 0.0, False, 0.5)),
+]
+
+
+def _with_bad(header: bytes, fmt: str, values: tuple) -> list[tuple[bytes, bool]]:
+    """``values`` packed once per float field and bad value: (datagram, non-finite?)."""
+    out = []
+    for i, v in enumerate(values):
+        if isinstance(v, float):
+            for bad in BAD:
+                vals = list(values)
+                vals[i] = bad
+                out.append((header + struct.pack(fmt, *vals), not math.isfinite(bad)))
+    return out
+
+
+def _shapes() -> list[tuple[bytes, bool]]:
     """Every float field of every setpoint, high-level and localization shape, bad."""
     out = []
     for kind in FOUR_F_TYPES:
-        for i in range(4):
-            for bad in BAD:
-                values = [0.0, 0.0, 0.0, 0.3]
-                values[i] = bad
-                out.append(bytes((0x7C, kind)) + struct.pack("<ffff", *values))
-    for i in range(3):  # manual <fffHB> and RPYT <fffH>
-        for bad in BAD:
-            v = [0.0, 0.0, 0.0]
-            v[i] = bad
-            out.append(bytes((0x7C, 11)) + struct.pack("<fffHB", *v, 20000, 0))
-            out.append(bytes((0x30,)) + struct.pack("<fffH", *v, 0))
-    hl = [struct.pack("<BBff?f", 7, 0, 0.5, 0.0, False, 2.0),  # takeoff 2
-          struct.pack("<BBBBfffff", 12, 0, 0, 0, 0.0, 0.0, 0.5, 0.0, 2.0),  # go to 2
-          struct.pack("<BBBBfffff", 11, 0, 0, 0, 1.0, 0.1, 0.1, 0.0, 2.0),  # spiral
-          struct.pack("<BBf?f?f", 9, 0, 0.5, True, 0.0, False, 0.5)]  # takeoff w/ velocity
-    for packet in hl:
-        fmt_floats = [k for k in range(len(packet) - 3) if packet[k:k + 4] in (
-            struct.pack("<f", 0.5), struct.pack("<f", 2.0), struct.pack("<f", 1.0))]
-        for k in fmt_floats:
-            for bad in BAD:
-                out.append(bytes((0x8C,)) + packet[:k] + struct.pack("<f", bad) + packet[k + 4:])
-    for bad in BAD:
-        out.append(bytes((0x6C,)) + struct.pack("<fff", bad, 0.0, 0.0))  # extpos
-        out.append(bytes((0x6D, 8)) + struct.pack("<7f", 0, 0, 0, 0, 0, bad, 1.0))  # extpose
-    out.append(bytes((0x7C, 0)))  # stop
-    out.append(struct.pack("<BB", 0x8C, 3) + b"\x00")  # HL stop
+        out += _with_bad(bytes((0x7C, kind)), "<ffff", (0.0, 0.0, 0.0, 0.3))
+    out += _with_bad(bytes((0x7C, 11)), "<fffHB", (0.0, 0.0, 0.0, 20000, 0))  # manual
+    out += _with_bad(bytes((0x30,)), "<fffH", (0.0, 0.0, 0.0, 0))  # RPYT
+    for fmt, values in HL_SHAPES:
+        out += _with_bad(bytes((0x8C,)), fmt, values)
+    out += _with_bad(bytes((0x6C,)), "<fff", (0.0, 0.0, 0.0))  # extpos
+    out += _with_bad(bytes((0x6D, 8)), "<7f", (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))  # extpose
     return out
 
 
 def test_every_shape_with_nan_inf_and_1e38_in_each_float(srv):
     shapes = _shapes()
-    _send(srv.peer.port, shapes)
+    before = srv.peer.stats().errors.get("nonfinite", 0)
+    _send(srv.peer.port, [d for d, _ in shapes] + [bytes((0x7C, 0)), bytes((0x8C, 3, 0))])
     assert_alive(srv)
     stats = srv.peer.stats()
-    assert stats.errors.get("nonfinite", 0) >= 3 * len(shapes) // 5 - 10
+    assert stats.errors["nonfinite"] - before == sum(bad for _, bad in shapes)  # each refused
     assert "handler_exception" not in stats.errors and "loop_exception" not in stats.errors
 
 
