@@ -164,9 +164,11 @@ def test_a_poisoned_kalman_state_resets_instead_of_staying_nan(flying):
     flying.estimator_param = 2
     _run(flying, 10)
     flying.kalman.core.S[0] = math.nan  # however it got there
-    _run(flying, 10)
-    assert np.isfinite(flying.kalman.core.S).all()
-    assert "out of bounds, resetting" in flying.take_console()
+    for _ in range(10):
+        _run(flying, 1)
+        assert np.isfinite(flying.kalman.core.S).all()
+        assert math.isfinite(flying.state.position.x)  # never externalized
+    assert "State not finite, resetting" in flying.take_console()
 
 
 def test_an_exception_in_the_tick_is_a_fault_not_a_crash(flying, monkeypatch):

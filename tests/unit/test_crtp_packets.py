@@ -355,6 +355,19 @@ def test_setpoints_are_forwarded_raw():
     assert svc.errors["truncated"] == 1
 
 
+def test_non_finite_setpoints_are_refused_counted_and_told_once():
+    """Issue 28: the thesis-era firmware too never sees a NaN or inf setpoint."""
+    fw, svc = _service()
+    _ask(svc, 15, 1, [0])
+    for bad in (math.nan, math.inf, -math.inf):
+        assert _ask(svc, 3, 0, struct.pack("<fffH", 0.0, bad, 0.0, 40000)) == []
+    assert not fw.setpoints and svc.errors["nonfinite"] == 3
+    _ask(svc, 3, 0, struct.pack("<fffH", 1e38, 0.0, 0.0, 40000))  # finite: the firmware's
+    assert fw.setpoints[-1].roll_deg == pytest.approx(1e38)
+    text = b"".join(parse_packet(d).packet.payload for _, d in svc.due_console_packets())
+    assert text.count(b"refused a RPYT setpoint: pitch is nan") == 1
+
+
 def test_bridge_exceptions_are_counted_not_raised():
     def bad():
         raise ValueError("broken sensor")

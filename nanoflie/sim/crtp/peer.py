@@ -64,7 +64,7 @@ class PeerStats:
     log_toc_crc: int = 0
     param_toc_crc: int = 0
     extra: dict[str, float] = field(default_factory=dict)
-    takeovers: int = 0  # link handshakes from a new address while another owned the session
+    takeovers: int = 0  # commands from a new address after the owner went idle (session.py)
     refused: dict[str, int] = field(default_factory=dict)  # commands from non-owners, by kind
     console_packets: int = 0  # console (port 0) packets queued for the client
 

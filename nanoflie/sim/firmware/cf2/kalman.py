@@ -415,6 +415,14 @@ class KalmanEstimator:
             else:
                 core.update_with_pose(m[1], m[2], m[3], m[4])
         core.finalize()
+        if not (np.isfinite(core.S).all() and np.isfinite(core.q).all()):
+            # The C's bound checks let NaN through, and it stays for good; here a state
+            # that is not finite is reset at once, so that none is ever externalized.
+            self.init(now_ms)
+            core = self.core
+            if now_ms > self._warning_block_ms:
+                self._warning_block_ms = now_ms + 2000
+                self._log("ESTKALMAN: State not finite, resetting\n")
         if not self._within_bounds():
             self.reset_estimation = 1
             if now_ms > self._warning_block_ms:
@@ -423,11 +431,8 @@ class KalmanEstimator:
         self.state = core.externalize(self.acc_latest)
 
     def _within_bounds(self) -> bool:
-        """``kalmanSupervisorIsStateWithinBounds``, which also fails a NaN or infinite state
-        or quaternion here (the C's comparisons let NaN through and it stays for good)."""
+        """``kalmanSupervisorIsStateWithinBounds``."""
         S = self.core.S
-        if not (np.isfinite(S).all() and np.isfinite(self.core.q).all()):
-            return False
         for i in range(3):
             if self.max_position > 0 and abs(S[X + i]) > self.max_position:
                 return False
