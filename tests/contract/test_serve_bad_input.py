@@ -88,11 +88,13 @@ def _send(port: int, datagrams) -> None:
     if s is None:
         s = _SOCKS["tool"] = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.settimeout(5.0)
-    for d in datagrams:
-        s.sendto(d, ("127.0.0.1", port))
-    s.sendto(b"\xfcdone", ("127.0.0.1", port))
-    while s.recv(64) != b"\xfcdone":  # replies to the datagrams come first
-        pass
+    datagrams = list(datagrams)
+    for i in range(0, len(datagrams), 32):  # in chunks: a burst would overflow the socket
+        for d in datagrams[i : i + 32]:
+            s.sendto(d, ("127.0.0.1", port))
+        s.sendto(b"\xfcdone", ("127.0.0.1", port))
+        while s.recv(64) != b"\xfcdone":  # replies to the datagrams come first
+            pass
 
 
 def test_the_repro_datagrams_neither_kill_nor_hang_serve(srv):

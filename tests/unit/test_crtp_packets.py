@@ -320,7 +320,9 @@ def test_param_read_write_and_read_only():
     assert _ask(svc, 2, 2, struct.pack("<HB", ro, 7))[0].payload == struct.pack("<HB", ro, 2)
     assert fw.param_values["stabilizer.controller"] == 2 and svc.errors["param_read_only"] == 1
     assert _ask(svc, 2, 1, struct.pack("<H", 999))[0].payload == struct.pack("<HB", 999, 2)
-    # the write made ADDR the vehicle's commander: peer-initiated updates go to it
+    update = svc.param_update_packet("pid_rate.roll_kp")
+    assert update is None  # no client linked yet (the writer is a raw tool)
+    _ask(svc, 15, 1, [0])
     addr, datagram = svc.param_update_packet("pid_rate.roll_kp")
     assert addr == ADDR and datagram[1:] == b"\x01" + struct.pack("<Hf", kp, 3.5)
 

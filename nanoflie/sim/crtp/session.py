@@ -35,6 +35,7 @@ Address = tuple[str, int]
 
 LEASE_S = 2.0  # the supervisor's watchdog: without setpoints for 2 s the motors stop anyway
 ALIVE_S = 0.5  # five of cflib's 100 ms pings
+MAX_LINKS = 256  # linked addresses remembered
 
 
 @dataclass
@@ -48,6 +49,7 @@ class Session:
     takeovers: int = 0
     refused: Counter[str] = field(default_factory=Counter)
     _told: set[Address] = field(default_factory=set)
+    _links: dict[Address, None] = field(default_factory=dict)  # addresses that linked, in order
 
     def heard(self, addr: Address, now: float) -> None:
         """Any packet from ``addr`` at ``now``."""
@@ -78,13 +80,18 @@ class Session:
             self.last_command = -math.inf
 
     def handshake(self, addr: Address) -> None:
-        """``addr`` linked: it becomes the console's reader when nobody commands."""
+        """``addr`` linked: it becomes the console's reader when no linked client commands."""
         self.linked = addr
+        self._links.pop(addr, None)
+        self._links[addr] = None
+        if len(self._links) > MAX_LINKS:
+            del self._links[next(iter(self._links))]
 
     @property
     def reader(self) -> Address | None:
-        """Who gets the firmware's console and param updates: the owner, else the last to link."""
-        return self.owner if self.owner is not None else self.linked
+        """Who gets the firmware's console and param updates: the owner if it linked (a raw
+        tool that never linked gets no console text), else the last client to link."""
+        return self.owner if self.owner in self._links else self.linked
 
     def refuse(self, addr: Address, kind: str) -> bool:
         """Count a refused ``kind`` from ``addr``; True the first time ``addr`` is refused
