@@ -300,7 +300,9 @@ class CrtpPeer:
                     replies = svc.handle_null(data, addr)
                 else:
                     replies = svc.handle(result.packet, addr, now)
-            except Exception as exc:  # a handler bug must not take the peer down
+            except Exception as exc:  # a handler bug must not take the peer down: the packet
+                if not svc.errors["handler_exception"]:  # is dropped; the first one's traceback
+                    logger.error("CRTP peer: handling %s raised", data.hex(), exc_info=exc)
                 svc.error("handler_exception", f"{data.hex()} from {addr}: {exc!r}")
                 return
             for reply_addr, datagram in replies:
