@@ -64,7 +64,7 @@ class PeerStats:
     log_toc_crc: int = 0
     param_toc_crc: int = 0
     extra: dict[str, float] = field(default_factory=dict)
-    takeovers: int = 0  # link handshakes from a new address while another owned the session
+    takeovers: int = 0  # commands from a new address after the owner went idle (session.py)
     refused: dict[str, int] = field(default_factory=dict)  # commands from non-owners, by kind
     console_packets: int = 0  # console (port 0) packets queued for the client
 
@@ -207,7 +207,7 @@ class CrtpPeer:
     def stats(self) -> PeerStats:
         with self._lock:
             svc = self.service
-            blocks = svc.blocks.blocks.values()
+            blocks = svc.logs.all_blocks()
             return PeerStats(
                 packets_in=self._packets_in,
                 packets_out=self._packets_out,
@@ -300,7 +300,9 @@ class CrtpPeer:
                     replies = svc.handle_null(data, addr)
                 else:
                     replies = svc.handle(result.packet, addr, now)
-            except Exception as exc:  # a handler bug must not take the peer down
+            except Exception as exc:  # a handler bug must not take the peer down: the packet
+                if not svc.errors["handler_exception"]:  # is dropped; the first one's traceback
+                    logger.error("CRTP peer: handling %s raised", data.hex(), exc_info=exc)
                 svc.error("handler_exception", f"{data.hex()} from {addr}: {exc!r}")
                 return
             for reply_addr, datagram in replies:

@@ -67,6 +67,7 @@ class ServeOptions:
     tick_s: float = bounded(0.005, 0.001, 0.1, "wall-clock stepping period")
     max_catch_up_s: float = bounded(0.25, 0.01, 10.0, "further behind: skip ahead, warn")
     subscription_timeout_s: float = bounded(5.0, 0.1, 600.0, "mocap subscriber expiry")
+    max_subscribers: int = bounded(64, 1, 4096, "per mocap or truth stream, per vehicle")
     peer: PeerOptions = bounded(PeerOptions())
     spacing_m: float = bounded(0.5, 0.1, 5.0, "a swarm's start line, along world y")
     downwash: DownwashOptions = bounded(DownwashOptions())  # between a swarm's vehicles
@@ -150,7 +151,7 @@ class SimServer:
                 scenario, v, rs, self.lock, host,
                 tuple(None if p is None else (p + k if p else 0)
                       for p in (port, mocap_port, truth_port)),
-                o.peer, o.subscription_timeout_s, self._unix_of,
+                o.peer, o.subscription_timeout_s, self._unix_of, o.max_subscribers,
             )
             for k, (v, rs) in enumerate(zip(self.vehicles, streams, strict=True))
         ]
@@ -160,6 +161,7 @@ class SimServer:
         self.skipped_s = 0.0
         self._sim_offset = 0.0  # sim time minus wall elapsed, after skips
         self._last_skip_warning = -math.inf
+        self.faults: dict[str, int] = {}  # exceptions while stepping, by type
 
     def _unix_of(self, t: float) -> float:
         """Sim time ``t`` on this host's wall clock (``time.time()``): now, less how long ago
@@ -265,16 +267,25 @@ class SimServer:
         return target
 
     def _advance(self, target: float) -> None:
-        """Step to ``target``, stopping at each mocap sample and sending due arrivals."""
+        """Step to ``target``, stopping at each mocap sample and sending due arrivals.
+
+        An exception while stepping (which no client input should cause: the firmware's
+        inputs are guarded, and its tick stops the motors on a fault) is logged with its
+        traceback once per type and counted in ``faults``; the loop goes on with the next
+        tick, so one bad step never takes the server and its clients down."""
         v = self.stepper
         eps = self.endpoints
         while True:
             t_next = min(min(e.next_event_t() for e in eps), target)
-            with self.lock:
-                if t_next > v.t + 0.5 * v.dt:
-                    v.step_until(t_next)
-                for e in eps:
-                    e.tick(v.t)
+            try:
+                with self.lock:
+                    if t_next > v.t + 0.5 * v.dt:
+                        v.step_until(t_next)
+                    for e in eps:
+                        e.tick(v.t)
+            except Exception as exc:  # the server must outlive any one step
+                self._fault(exc)
+                return
             for e in eps:
                 e.send(v.t)
             if t_next >= target - 1e-12:
@@ -282,6 +293,13 @@ class SimServer:
         if self.realtime and self._wall0 is not None:
             lag = time.monotonic() - self._wall0 + self._sim_offset - v.t
             self.max_step_lag_s = max(self.max_step_lag_s, lag)
+
+    def _fault(self, exc: Exception) -> None:
+        name = type(exc).__name__
+        self.faults[name] = self.faults.get(name, 0) + 1
+        if self.faults[name] == 1:
+            logger.error("serve: stepping raised %s at sim t=%.3f s; serving on (further %s "
+                         "are counted, not logged)", name, self.stepper.t, name, exc_info=exc)
 
     def _sleep_until_next(self, tick: float, stop: threading.Event) -> None:
         assert self._wall0 is not None

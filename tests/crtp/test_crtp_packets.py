@@ -323,7 +323,7 @@ def test_param_read_write_and_read_only():
     assert fw.param_values["stabilizer.controller"] == 2 and svc.errors["param_read_only"] == 1
     assert _ask(svc, 2, 1, struct.pack("<H", 999))[0].payload == struct.pack("<HB", 999, 2)
     update = svc.param_update_packet("pid_rate.roll_kp")
-    assert update is None  # no client yet
+    assert update is None  # no client linked yet (the writer is a raw tool)
     _ask(svc, 15, 1, [0])
     addr, datagram = svc.param_update_packet("pid_rate.roll_kp")
     assert addr == ADDR and datagram[1:] == b"\x01" + struct.pack("<Hf", kp, 3.5)
@@ -343,8 +343,10 @@ def test_log_control_replies_and_stream():
     pk = parse_packet(datagram).packet
     assert (pk.port, pk.channel, pk.payload[0]) == (5, 2, 1)
     assert struct.unpack("<f", pk.payload[4:]) == (-1.25,)
-    _ask(svc, 15, 1, [0])  # a new connection drops the blocks
-    assert svc.blocks.blocks == {}
+    _ask(svc, 15, 1, [0])  # linking again keeps them: only a log reset drops them
+    assert len(svc.logs.all_blocks()) == 1
+    _ask(svc, 5, 1, [5])
+    assert svc.logs.all_blocks() == []
 
 
 def test_setpoints_are_forwarded_raw():
@@ -355,6 +357,19 @@ def test_setpoints_are_forwarded_raw():
     assert fw.generic_setpoints[-1] == (7, b"abc")
     _ask(svc, 3, 0, b"\x00" * 5)
     assert svc.errors["truncated"] == 1
+
+
+def test_non_finite_setpoints_are_refused_counted_and_told_once():
+    """Issue 28: the thesis-era firmware too never sees a NaN or inf setpoint."""
+    fw, svc = _service()
+    _ask(svc, 15, 1, [0])
+    for bad in (math.nan, math.inf, -math.inf):
+        assert _ask(svc, 3, 0, struct.pack("<fffH", 0.0, bad, 0.0, 40000)) == []
+    assert not fw.setpoints and svc.errors["nonfinite"] == 3
+    _ask(svc, 3, 0, struct.pack("<fffH", 1e38, 0.0, 0.0, 40000))  # finite: the firmware's
+    assert fw.setpoints[-1].roll_deg == pytest.approx(1e38)
+    text = b"".join(parse_packet(d).packet.payload for _, d in svc.due_console_packets())
+    assert text.count(b"refused a RPYT setpoint: pitch is nan") == 1
 
 
 def test_bridge_exceptions_are_counted_not_raised():

@@ -372,6 +372,9 @@ class KalmanEstimator:
         self.queue.append(m)
 
     def enqueue_position(self, x: float, y: float, z: float, std: float) -> None:
+        if not all(math.isfinite(v) for v in (x, y, z, std)):
+            self.dropped += 1  # never into the state (the stack refuses these first)
+            return
         self._enqueue(("position", (x, y, z), std))
 
     def enqueue_pose(
@@ -381,6 +384,9 @@ class KalmanEstimator:
         std_pos: float,
         std_quat: float,
     ) -> None:
+        if not all(math.isfinite(v) for v in (*pos, *quat_xyzw, std_pos, std_quat)):
+            self.dropped += 1
+            return
         self._enqueue(("pose", pos, quat_xyzw, std_pos, std_quat))
 
     def step(self, now_ms: int, flying: bool) -> State:
@@ -409,6 +415,14 @@ class KalmanEstimator:
             else:
                 core.update_with_pose(m[1], m[2], m[3], m[4])
         core.finalize()
+        if not (np.isfinite(core.S).all() and np.isfinite(core.q).all()):
+            # The C's bound checks let NaN through, and it stays for good; here a state
+            # that is not finite is reset at once, so that none is ever externalized.
+            self.init(now_ms)
+            core = self.core
+            if now_ms > self._warning_block_ms:
+                self._warning_block_ms = now_ms + 2000
+                self._log("ESTKALMAN: State not finite, resetting\n")
         if not self._within_bounds():
             self.reset_estimation = 1
             if now_ms > self._warning_block_ms:
@@ -417,6 +431,7 @@ class KalmanEstimator:
         self.state = core.externalize(self.acc_latest)
 
     def _within_bounds(self) -> bool:
+        """``kalmanSupervisorIsStateWithinBounds``."""
         S = self.core.S
         for i in range(3):
             if self.max_position > 0 and abs(S[X + i]) > self.max_position:
