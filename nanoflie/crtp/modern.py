@@ -10,7 +10,7 @@ answers the supervisor from the configured bits, and only counts ports 6 and 8.
 from __future__ import annotations
 
 import struct
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -18,11 +18,31 @@ from nanoflie.crtp import generic as gen
 from nanoflie.crtp.high_level import EBUSY, HighLevelPort
 from nanoflie.crtp.localization import LocalizationPort
 from nanoflie.crtp.memory import MemoryPort, trajectory_memory
-from nanoflie.crtp.packets import Packet, Port
+from nanoflie.crtp.packets import Address, Packet, Port, ServiceConfig
 from nanoflie.firmware.cf2.guard import setpoint_fields
 
 if TYPE_CHECKING:
-    from nanoflie.crtp.service import Address, CrtpService
+    from nanoflie.crtp.bridge import Cf2Surface, FirmwareBridge
+    from nanoflie.crtp.params import ParamPort
+
+
+class ServiceView(Protocol):
+    """What the current firmware's ports use of the service that dispatches to them
+    (:class:`~nanoflie.crtp.service.CrtpService` is one)."""
+
+    bridge: FirmwareBridge
+    config: ServiceConfig
+    param: ParamPort
+    cf2: Cf2Surface | None
+    setpoints: int
+
+    def error(self, kind: str, detail: str) -> None: ...
+
+    def unserved(self, pk: Packet, what: str = "") -> list: ...
+
+    def refuse(self, addr: Address, kind: str) -> None: ...
+
+    def refuse_nonfinite(self, what: str, named, addr: Address) -> bool: ...
 
 Out = list[tuple[int, int, bytes]]  # (port, channel, payload)
 
@@ -63,7 +83,7 @@ def is_stop(pk: Packet) -> bool:
 
 
 class ModernPorts:
-    def __init__(self, svc: CrtpService):
+    def __init__(self, svc: ServiceView):
         self.svc = svc
         cf2 = svc.cf2
         self._group_mask = 0

@@ -12,6 +12,10 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
+Address = tuple[str, int]  # a client, as the UDP socket names it
+Reply = tuple[Address, bytes]
+
+
 MAX_PAYLOAD = 30
 NULL_HEADER_MASK = 0xF3
 LEGACY_BITS = 0x0C  # bits 3:2, which cflib always sets
@@ -135,3 +139,14 @@ def pack_timestamp24(time_ms: int) -> bytes:
     """The 24-bit little-endian millisecond timestamp of a log data packet (wraps)."""
     t = int(time_ms) & 0xFFFFFF
     return bytes((t & 0xFF, (t >> 8) & 0xFF, (t >> 16) & 0xFF))
+
+
+DEFAULT_FIRMWARE_VERSION = "nanoflie-sim"  # as configured: a cf2 surface reports its own
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    protocol_version: int = 12
+    firmware_version: str = DEFAULT_FIRMWARE_VERSION
+    supervisor_bits: int = 0x0B  # can be armed, is armed, can fly (without a cf2 surface)
+    radio_id: int = 0xE7  # last byte of the radio address: packed localization items

@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 from nanoflie.core.config import bounded, to_dict
 from nanoflie.core.errors import LinkError
 from nanoflie.crtp.bridge import FirmwareBridge
-from nanoflie.crtp.packets import ParseError, Port, parse_packet
-from nanoflie.crtp.service import Address, CrtpService, ServiceConfig
+from nanoflie.crtp.packets import Address, ParseError, Port, ServiceConfig, parse_packet
+from nanoflie.crtp.service import CrtpService
 from nanoflie.crtp.throttle import LinkOptions, LinkShaper, LinkStats
 
 logger = logging.getLogger(__name__)

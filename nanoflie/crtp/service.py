@@ -16,14 +16,24 @@ from __future__ import annotations
 
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from nanoflie.crtp import logblocks as lb
 from nanoflie.crtp import modern
 from nanoflie.crtp.bridge import Cf2Surface, FirmwareBridge, Parameter
 from nanoflie.crtp.console import ConsoleStream
-from nanoflie.crtp.packets import MAX_PAYLOAD, Packet, Port, build_packet, parse_rpyt, read_u16
-from nanoflie.crtp.params import ERANGE, ParamPort
+from nanoflie.crtp.packets import (
+    DEFAULT_FIRMWARE_VERSION,
+    MAX_PAYLOAD,
+    Address,
+    Packet,
+    Port,
+    Reply,
+    ServiceConfig,
+    build_packet,
+    parse_rpyt,
+    read_u16,
+)
+from nanoflie.crtp.params import ParamPort
 from nanoflie.crtp.session import Session, refusal_notice, takeover_notice
 from nanoflie.crtp.toc import (
     CMD_TOC_INFO_V1,
@@ -35,10 +45,7 @@ from nanoflie.crtp.toc import (
 )
 from nanoflie.firmware.cf2.guard import first_nonfinite
 
-__all__ = ["ERANGE", "Address", "CrtpService", "Reply", "ServiceConfig"]
-
-Address = tuple[str, int]
-Reply = tuple[Address, bytes]
+__all__ = ["CrtpService"]
 
 LINK_MAGIC = b"Bitcraze Crazyflie"
 SCAN_PROBE = b"\xff"
@@ -50,17 +57,6 @@ LOG_DELETE, LOG_START, LOG_STOP, LOG_RESET = 2, 3, 4, 5
 LOG_CREATE_V1, LOG_APPEND_V1, LOG_CREATE_V2, LOG_APPEND_V2, LOG_START_V2 = 0, 1, 6, 7, 8
 
 PORT_NAMES = {p.value: p.name.lower() for p in Port}
-
-
-DEFAULT_FIRMWARE_VERSION = "nanoflie-sim"  # as configured: a cf2 surface reports its own
-
-
-@dataclass(frozen=True)
-class ServiceConfig:
-    protocol_version: int = 12
-    firmware_version: str = DEFAULT_FIRMWARE_VERSION
-    supervisor_bits: int = 0x0B  # can be armed, is armed, can fly (without a cf2 surface)
-    radio_id: int = 0xE7  # last byte of the radio address: packed localization items
 
 
 class CrtpService:

@@ -237,7 +237,7 @@ def test_group_masks_follow_the_param():
 
 
 def test_platform_version_commands_answer_as_the_current_firmware():
-    from nanoflie.crtp.service import ServiceConfig
+    from nanoflie.crtp.packets import ServiceConfig
 
     fw, cf2, svc = make()
     (r,) = ask(svc, 13, 1, b"\x00")

@@ -9,6 +9,8 @@ from __future__ import annotations
 from nanoflie.control.position import ThesisPositionController
 from nanoflie.control.predictive import PredictivePositionController
 from nanoflie.core.ports import Clock, FlightSource, PositionController, TruthFeed, VehicleLink
+from nanoflie.crtp.modern import ServiceView
+from nanoflie.crtp.service import CrtpService
 from nanoflie.flight.hil import CflibLink, PoseTruth, StreamTruth
 from nanoflie.flight.loop import SimClock, SimLink, SimTruth, WallClock
 from nanoflie.pose_sources.kinect import KinectFlightSource
@@ -62,3 +64,7 @@ def thesis_pid(c: ThesisPositionController) -> PositionController:
 
 def predictive(c: PredictivePositionController) -> PositionController:
     return c
+
+
+def crtp_service(s: CrtpService) -> ServiceView:
+    return s
