@@ -19,7 +19,8 @@ from hil_common import within  # noqa: E402
 
 from nanoflie.crtp.bridge import FakeFirmware
 from nanoflie.crtp.packets import build_packet, parse_packet
-from nanoflie.crtp.service import ERANGE, CrtpService
+from nanoflie.crtp.params import ERANGE
+from nanoflie.crtp.service import CrtpService
 from nanoflie.serve.sim_bridge import GAIN_RANGE
 
 pytestmark = pytest.mark.system
