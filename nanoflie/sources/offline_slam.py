@@ -5,8 +5,11 @@ output or a real EuRoC sequence), runs :class:`VisualInertialSlam` on ``cam0`` a
 ``estimate.tum``, ``ground_truth.tum`` (when the dataset has one) and ``metrics.json`` with the
 ATE after SE(3) and Sim(3) alignment (evo's ``-a`` and ``-as``).
 
-The rotation prior is the dataset's ``attitude0`` (the onboard estimate nanoflie records) or,
-for EuRoC, a Mahony filter run on ``imu0``. The scale comes from ``baro0`` (and ``baro_ref0``)
+The rotation prior is the dataset's ``attitude0`` (the onboard estimate nanoflie records).
+Without one (EuRoC, TUM-VI: a raw IMU) the SLAM runs with ``rotation: gyro``: the images give
+the attitude, the gyro carries it from frame to frame, and the gyro bias, gravity and scale come
+from the visual-inertial start in motion (estimation/vislam/motion_start.py); a standstill
+before the first frame gives the gyro bias at once. The scale comes from ``baro0`` (and ``baro_ref0``)
 when present, else from ``--scale``. Frames are interlaced PAL when the camera model is FOV.
 
 Preprocessing per camera (``--pal-checks``): the PAL corrupt-frame check and the airframe
@@ -22,7 +25,11 @@ anchor at the first ground-truth pose and the lift as the fixed baseline. ``--st
 
 Failure is a result: ``metrics.json`` has ``estimator.status`` (``ok``, ``not_initialised``,
 ``lost``), ``initialised``, ``lost_s`` and ``reason``, and frames rejected by reason; a status
-other than ``ok`` is printed on stderr, and a run that gave no pose exits 1.
+other than ``ok`` is printed on stderr, and a run that gave no pose exits 1. Each map of the
+run is a segment, scored on its own (``segments``; sources/vislam_segments.py); ``coverage``
+says how much of the run has poses and ``estimator.notes`` what happened (no motion, scale not
+observable, lost at t, re-initialised k times, poses for only a fraction of the frames), which
+is printed on stderr whatever the exit code.
 """
 
 from __future__ import annotations
@@ -65,6 +72,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a longer lost episode makes the outcome 'lost'")
     parser.add_argument("--seed", type=int, default=0, help="RANSAC seed")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (0: all)")
+    parser.add_argument("--min-coverage", type=float, default=0.85,
+                        help="a run with poses for fewer of its frames says so on stderr")
     parser.add_argument("--force", action="store_true",
                         help="write into --out even when it holds files of another run")
 
@@ -193,6 +202,7 @@ def _slam_options(ds, method: str, kind: str = "pal", pal_checks: str = "auto", 
                                                                   min_wait_s=init_wait_s))
     checks = None if pal_checks == "auto" else pal_checks == "on"
     changes: dict = {"scale": dataclasses.replace(base.scale, method=method),
+                     "rotation": "gyro" if raw_imu(ds) else base.rotation,
                      "use_frame_capture_time": True,
                      "preprocess": options_for_source(kind, base.preprocess, checks)}
     if ds.cam0_T_BS is not None:
@@ -200,6 +210,11 @@ def _slam_options(ds, method: str, kind: str = "pal", pal_checks: str = "auto", 
         changes["R_CtoB"] = tuple(tuple(float(x) for x in row) for row in T[:3, :3])
         changes["p_CinB"] = tuple(float(x) for x in T[:3, 3])
     return dataclasses.replace(base, **changes)
+
+
+def raw_imu(ds) -> bool:
+    """A raw IMU and no onboard attitude (EuRoC, TUM-VI): the SLAM's ``rotation: gyro``."""
+    return ds.attitude is None and ds.imu is not None
 
 
 def _baro_stream(ds) -> list:
@@ -255,12 +270,30 @@ def _feed_frames(slam, ds, frames, interlaced: bool, t_att, q_att, check_size=No
     return poses
 
 
-def _write_results(out: Path, ds, poses: list, metrics: dict) -> dict:
-    """Write estimate.tum, ground_truth.tum and the ATE into ``metrics`` (returned)."""
+def _write_results(out: Path, ds, poses: list, metrics: dict, frames: list,
+                   min_coverage: float) -> dict:
+    """Write estimate.tum, ground_truth.tum and the ATE into ``metrics`` (returned); with
+    several segments the ATE pools the per-segment aligned errors (vislam_segments.py)."""
     import numpy as np
 
     from nanoflie.metrics import ate, scale_error_pct, to_jsonable
+    from nanoflie.sources.vislam_segments import (
+        coverage,
+        outcome_notes,
+        pooled_ate,
+        score_segments,
+    )
     from nanoflie.trajectory import Trajectory, write_tum
+
+    gt_traj = ds.groundtruth.traj if ds.groundtruth is not None else None
+    summary = metrics["slam"]
+    rows = score_segments(gt_traj, poses, summary.get("segments", []))
+    metrics["segments"] = rows
+    metrics["coverage"] = cov = coverage(frames, poses)
+    metrics["estimator"]["notes"] = outcome_notes(metrics["estimator"], summary, cov,
+                                                  min_coverage)
+    metrics["estimator"]["segments"] = len(rows)
+    metrics["estimator"]["new_maps"] = summary.get("new_maps", 0)
 
     if poses:
         est = Trajectory(np.array([p.t for p in poses]), np.array([p.p_BinW for p in poses]),
@@ -269,9 +302,16 @@ def _write_results(out: Path, ds, poses: list, metrics: dict) -> dict:
         if ds.groundtruth is not None:
             gt = ds.groundtruth.traj
             write_tum(out / "ground_truth.tum", gt)
-            for align in ("se3", "sim3"):
-                metrics[f"ate_{align}"] = ate(gt, est, align=align, max_dt=0.01)
-            metrics["scale_error_pct"] = scale_error_pct(metrics["ate_sim3"]["scale"])
+            scored = [r for r in rows if "ate_se3" in r]
+            if len(scored) > 1:
+                for align in ("se3", "sim3"):
+                    metrics[f"ate_{align}"] = pooled_ate(rows, align)
+                longest = max(scored, key=lambda r: r["poses"])
+                metrics["scale_error_pct"] = longest["scale_error_pct"]
+            else:
+                for align in ("se3", "sim3"):
+                    metrics[f"ate_{align}"] = ate(gt, est, align=align, max_dt=0.01)
+                metrics["scale_error_pct"] = scale_error_pct(metrics["ate_sim3"]["scale"])
     (out / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2) + "\n")
     return metrics
 
@@ -304,10 +344,11 @@ def run(args: argparse.Namespace) -> int:
     frames = [f for f in ds.cam0.frames if f[0] * 1e-9 >= start_s]  # as the online source
     if args.max_frames:
         frames = frames[: args.max_frames]
-    start = _imu_standstill(slam, ds)
+    start = _imu_standstill(slam, ds, frames[0][0] * 1e-9 if frames else 0.0)
     t_att, q_att = _attitudes(ds, start)
+    t_feed, q_feed = (t_att, q_att) if opts.rotation == "prior" else ((), ())
     try:
-        poses = _feed_frames(slam, ds, frames, interlaced, t_att, q_att,
+        poses = _feed_frames(slam, ds, frames, interlaced, t_feed, q_feed,
                              lambda image, path: check_image_size(camera, image.shape,
                                                                   camera_file, path))
     finally:
@@ -326,14 +367,17 @@ def run(args: argparse.Namespace) -> int:
                      "estimator": _estimator_block(outcome, slam),
                      "imu_start": _imu_start_block(ds, start, t_att, q_att),
                      "slam": slam.summary()}
-    metrics = _write_results(out, ds, poses, metrics)
+    metrics = _write_results(out, ds, poses, metrics, frames,
+                             getattr(args, "min_coverage", 0.85))
     return _report(metrics, outcome, out)
 
 
-def _imu_standstill(slam, ds):
+def _imu_standstill(slam, ds, t_first: float):
     """The IMU's start-up standstill (None without one or without an IMU): the first map
     then needs motion the IMU saw, and a raw IMU's gyro bias is the standstill's last 0.5 s
-    but one (its last holds the start of the motion: -0.5 deg/s on vislam_eval's lift)."""
+    but one (its last holds the start of the motion: -0.5 deg/s on vislam_eval's lift).
+    Only a standstill that has begun by the first frame gives the bias: a later one is the
+    future to a SLAM running online (the start in motion fits the bias instead)."""
     if ds.imu is None:
         return None
     from nanoflie.estimation.vislam.imu_init import imu_start
@@ -342,7 +386,7 @@ def _imu_standstill(slam, ds):
     if start is not None:
         imu_t = ds.imu.t
         slam.motion_gate = lambda ta, tb: start.moving_between(imu_t, ta, tb)
-        if ds.attitude is None:  # a raw IMU (EuRoC, TUM-VI)
+        if ds.attitude is None and start.t0 <= t_first:  # a raw IMU (EuRoC, TUM-VI)
             # the standstill test passes a window that holds the first motion, so its last
             # 0.5 s may hold it too: the 0.5 s before that, where the standstill allows it
             end = start.t1 - 0.5 if start.t1 - start.t0 >= 1.0 else start.t1
@@ -400,11 +444,16 @@ def _report(metrics: dict, outcome: dict, out: Path) -> int:
     se3 = metrics.get("ate_se3", {}).get("rmse_cm")
     sim3 = metrics.get("ate_sim3", {}).get("rmse_cm")
     n, frames = metrics["poses"], metrics["frames"]
-    print(f"{n} poses from {frames} frames; ATE SE(3) {se3} cm, Sim(3) {sim3} cm; "
-          f"wrote {out}")
+    cov = metrics.get("coverage", {})
+    segs = metrics.get("estimator", {}).get("segments", 0)
+    print(f"{n} poses from {frames} frames ({100 * cov.get('span_frac', 0.0):.0f} % of the "
+          f"span, {segs} segment{'s' if segs != 1 else ''}); ATE SE(3) {se3} cm, "
+          f"Sim(3) {sim3} cm, scale error {metrics.get('scale_error_pct')} %; wrote {out}")
     if outcome["status"] != "ok":
         print(f"nanoflie slam: estimator {outcome['status']}: {outcome.get('reason', '')}",
               file=sys.stderr)
+    for note in metrics.get("estimator", {}).get("notes", []):
+        print(f"nanoflie slam: {note}", file=sys.stderr)
     if n == 0:
         print("nanoflie slam: no trajectory (0 poses); see estimator.status in "
               f"{out / 'metrics.json'}", file=sys.stderr)

@@ -9,9 +9,16 @@ of itself. The manager then rescales the map by the ratio and, with ``imu_hold_p
 starts handing out poses only then: every pose it gives is at the IMU's scale. After
 ``imu_max_wait_s`` without an observable scale it gives up and keeps the provisional one
 (``method`` reads ``<fallback> (imu not observable)``).
+
+With ``gravity_known=False`` (a raw IMU, ``SlamOptions.rotation: gyro``) a try first fits the
+gyro bias to the nodes' tracked rotations, then solves the alignment with the gravity direction
+unknown (vislam/motion_start.py); an accepted try also gives the rotation that makes S gravity
+aligned. Either way a try hands back a :class:`Realignment`.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,6 +31,23 @@ from nanoflie.estimation.vislam.inertial import (
     gyro_parallax_deg,
     preintegrate,
 )
+from nanoflie.estimation.vislam.motion_start import (
+    AlignWeights,
+    GravityAlignment,
+    align_with_gravity,
+    gravity_rotation,
+    gyro_bias_from_rotations,
+)
+
+
+@dataclass(frozen=True)
+class Realignment:
+    """What a try gives: the factor for the map (None: not yet), the rotation that makes S
+    gravity aligned (identity with gravity known) and the gyro bias to use from now on."""
+
+    scale: float | None
+    R_fix: np.ndarray
+    gyro_bias: np.ndarray
 
 
 def first_map_parallax_deg(buf: ImuBuffer, res, gyro_bias: np.ndarray,
@@ -51,14 +75,16 @@ def rest_before(buf: ImuBuffer, t: float, span_s: float = 0.5) -> bool:
 class InertialScale:
     """Nodes, tries and the outcome of the IMU scale (module docstring)."""
 
-    def __init__(self, opts, buf: ImuBuffer, p_CinB: np.ndarray):
+    def __init__(self, opts, buf: ImuBuffer, p_CinB: np.ndarray, gravity_known: bool = True):
         self.opts = opts
+        self.gravity_known = gravity_known
         self.buf = buf
         self.p_CinB = np.asarray(p_CinB, float)
         self.nodes: list[AlignNode] = []
         self.rest_at_first = False
         self.pending = False
-        self.result: AlignmentResult | None = None
+        self.result: AlignmentResult | GravityAlignment | None = None
+        self.gyro_fit_deg: tuple[float, float] | None = None  # rotation rms before, after
         self.tries = 0
         self.gave_up = False
         self._next_try = np.inf
@@ -79,25 +105,39 @@ class InertialScale:
     def due(self, t: float) -> bool:
         return self.pending and t >= self._next_try and self.buf.covers(self.nodes[0].t, t)
 
-    def try_align(self, t: float) -> float | None:
-        """The factor to multiply the map by, once the scale is observable; else None."""
+    def try_align(self, t: float) -> Realignment:
+        """One try (module docstring); ``scale`` is None until the scale is observable."""
         o = self.opts
         self.tries += 1
         self._next_try = t + o.imu_retry_s
-        res = align_visual_inertial(self.nodes, self.buf, self.p_CinB,
-                                    gyro_bias=self.gyro_bias, rest_at_first=self.rest_at_first,
-                                    acc_sigma=o.imu_acc_sigma, visual_sigma=o.imu_visual_sigma,
-                                    bias_sigma=o.imu_bias_sigma, max_rel_std=o.imu_max_rel_std)
+        R_fix = np.eye(3)
+        if self.gravity_known:
+            res = align_visual_inertial(
+                self.nodes, self.buf, self.p_CinB, gyro_bias=self.gyro_bias,
+                rest_at_first=self.rest_at_first, acc_sigma=o.imu_acc_sigma,
+                visual_sigma=o.imu_visual_sigma, bias_sigma=o.imu_bias_sigma,
+                max_rel_std=o.imu_max_rel_std)
+        else:
+            fit = gyro_bias_from_rotations(self.nodes, self.buf, self.gyro_bias)
+            self.gyro_bias, self.gyro_fit_deg = fit.bias, (fit.rms0_deg, fit.rms_deg)
+            w = AlignWeights(o.imu_acc_sigma, o.imu_visual_sigma, o.imu_bias_sigma)
+            res = align_with_gravity(self.nodes, self.buf, self.p_CinB, self.gyro_bias,
+                                     rest_at_first=self.rest_at_first, weights=w,
+                                     max_rel_std=o.imu_max_rel_std)
+            if res.ok:
+                R_fix = gravity_rotation(res.gravity_S)
         self.result = res
         if res.ok:
             self.pending = False
-            return res.scale
+            return Realignment(res.scale, R_fix, self.gyro_bias.copy())
         if t - self.nodes[1].t >= o.imu_max_wait_s:
             self.pending, self.gave_up = False, True
-        return None
+        return Realignment(None, R_fix, self.gyro_bias.copy())
 
-    def scale_node_positions(self, k: float) -> None:
-        self.nodes = [AlignNode(n.t, n.R_BtoS, k * n.p_CinS) for n in self.nodes]
+    def transform_nodes(self, k: float, R_fix: np.ndarray) -> None:
+        """The nodes in the realigned S: turned by ``R_fix`` and scaled by ``k``."""
+        self.nodes = [AlignNode(n.t, R_fix @ n.R_BtoS, k * (R_fix @ n.p_CinS))
+                      for n in self.nodes]
 
     def summary(self) -> dict:
         r = self.result
@@ -106,4 +146,11 @@ class InertialScale:
         if r is not None:
             out.update(ok=r.ok, factor=r.scale, factor_std=r.scale_std,
                        acc_bias=r.acc_bias.tolist(), reason=r.reason)
+            if isinstance(r, GravityAlignment):
+                out["gravity_S"] = r.gravity_S.tolist()
+        if not self.gravity_known:
+            out["gyro_bias_rad_s"] = self.gyro_bias.tolist()
+            if self.gyro_fit_deg is not None:
+                out["gyro_fit_rms_deg"] = {"before": self.gyro_fit_deg[0],
+                                           "after": self.gyro_fit_deg[1]}
         return out

@@ -11,6 +11,17 @@ keyframe's camera. The output world frame W is S shifted so that the body at the
 keyframe sits at ``anchor_p_BinW`` and turned about z by ``anchor_yaw_deg`` minus the onboard
 yaw then (the start pose the vehicle is held at); without an anchor, W = S moved to the first
 keyframe's body.
+
+Rotation (``rotation``). ``prior``: each frame's rotation comes from the onboard attitude
+(the thesis); tracking refines it, the next frame takes the prior again. ``gyro`` (a raw IMU):
+each frame's rotation is the last tracked rotation turned by the de-biased gyro
+(vislam/gyro_attitude.py), so the images correct the attitude; the first map's relative
+rotation is the images' (five-point), the gyro bias is fitted to the tracked rotations and the
+gravity direction comes from the visual-inertial alignment, which then turns S to be gravity
+aligned (vislam/motion_start.py).
+
+Recovery: after ``track.new_map_after_lost`` lost frames in a row a new map is started and
+initialised as the first one; each map is a segment (vislam/segments.py).
 """
 
 from __future__ import annotations
@@ -21,6 +32,7 @@ import time
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -32,7 +44,13 @@ from nanoflie.estimation.vislam.alignment import (
     map_scale,
 )
 from nanoflie.estimation.vislam.features import FeatureExtractor, FeatureOptions, camera_roll_deg
-from nanoflie.estimation.vislam.imu_scale import InertialScale, first_map_parallax_deg
+from nanoflie.estimation.vislam.first_map import add_first_map, refine_first_map
+from nanoflie.estimation.vislam.gyro_attitude import GyroAttitude
+from nanoflie.estimation.vislam.imu_scale import (
+    InertialScale,
+    Realignment,
+    first_map_parallax_deg,
+)
 from nanoflie.estimation.vislam.inertial import ImuBuffer
 from nanoflie.estimation.vislam.map import MapOptions, SlamMap
 from nanoflie.estimation.vislam.optimiser import (
@@ -40,9 +58,9 @@ from nanoflie.estimation.vislam.optimiser import (
     OptimiserOptions,
     build_problem,
     merge,
-    solve,
 )
 from nanoflie.estimation.vislam.preprocess import PreprocessOptions, Preprocessor
+from nanoflie.estimation.vislam.segments import SegmentLog
 from nanoflie.estimation.vislam.status import MAX_LOST_S, estimator_status
 from nanoflie.estimation.vislam.summary import slam_summary
 from nanoflie.estimation.vislam.tracker import (
@@ -83,6 +101,7 @@ class SlamOptions:
     p_CinB: tuple[float, float, float] = (0.0, 0.0, 0.0)
     anchor_p_BinW: tuple[float, float, float] | None = None
     anchor_yaw_deg: float | None = None
+    rotation: Literal["prior", "gyro"] = "prior"  # the frame rotation's source (module doc)
 
 
 @dataclass
@@ -127,9 +146,14 @@ class VisualInertialSlam:
         self.baro = BaroBuffer()
         self.imu = ImuBuffer()  # the raw IMU: the parallax gate and the IMU scale
         self.gyro_bias_rad_s = np.zeros(3)  # removed from the gyro (a dataset's standstill)
-        self.inertial = (InertialScale(o.scale, self.imu, self.p_CinB)
-                         if o.scale.method == "imu" else None)
-        self.initialiser = Initialiser(o.init, self.focal, rng)
+        self.gyro = GyroAttitude(self.imu) if o.rotation == "gyro" else None
+        self.inertial = self._new_inertial()
+        self.initialiser = Initialiser(o.init, self.focal, rng,
+                                       vision_rotation=o.rotation == "gyro")
+        self.segments = SegmentLog()
+        self._held: list[tuple[float, np.ndarray, np.ndarray]] = []  # poses before the scale
+        self._lost_run = 0
+        self._last_pose: PoseEstimate | None = None
         self.state = "init"
         self.stats: list[FrameStats] = []
         self.counts = {"frames": 0, "corrupt": 0, "no_attitude": 0, "lost_frames": 0,
@@ -152,6 +176,12 @@ class VisualInertialSlam:
         self._last_kf_t = -math.inf
         self._R_StoW = np.eye(3)
         self._p_offset = np.zeros(3)  # p_W = R_StoW p_BinS + offset
+
+    def _new_inertial(self) -> InertialScale | None:
+        o = self.options
+        if o.scale.method != "imu":
+            return None
+        return InertialScale(o.scale, self.imu, self.p_CinB, gravity_known=o.rotation == "prior")
 
     # --- buffers ----------------------------------------------------------------------------
     @property
@@ -227,12 +257,12 @@ class VisualInertialSlam:
             st.state = "corrupt"
             st.ms["total"] = (t2 - t0) * 1e3
             return []
-        q = self.attitude.at(t)
-        if q is None:
+        R_BtoS = self._rotation_prior(t)
+        if R_BtoS is None:
             self.counts["no_attitude"] += 1
             st.state = "no_attitude"
             return []
-        R_CtoS = quat_to_R(q) @ self.R_CtoB
+        R_CtoS = R_BtoS @ self.R_CtoB
         feats = self.frontend.extract(pre.image, self.preprocess.mask, camera_roll_deg(R_CtoS))
         t3 = time.perf_counter()
         st.features = len(feats)
@@ -243,9 +273,26 @@ class VisualInertialSlam:
             out = self._initialise(fr, st)
         else:
             out = self._track(fr, st)
+        self.segments.poses([p.t for p in out])
+        if out:
+            self._last_pose = out[-1]
         st.ms["total"] = (time.perf_counter() - t0) * 1e3
         st.ms["cpu"] = (time.thread_time() - cpu0) * 1e3
         return out
+
+    def _rotation_prior(self, t: float) -> np.ndarray | None:
+        """R_BtoS of a frame: the onboard attitude, or the gyro chained (module docstring)."""
+        if self.gyro is None:
+            q = self.attitude.at(t)
+            return None if q is None else quat_to_R(q)
+        if not self.gyro.seated:  # before any map: the onboard attitude, else the tilt
+            q = self.attitude.at(t)
+            R0 = quat_to_R(q) if q is not None else self.gyro.tilt_at(t)
+            if R0 is None:
+                return None
+            self.gyro.bias = self.gyro_bias_rad_s
+            self.gyro.seat(t, R0)
+        return self.gyro.at(t)
 
     def _initialise(self, fr: Frame, st: FrameStats) -> list[PoseEstimate]:
         t0 = time.perf_counter()
@@ -259,7 +306,7 @@ class VisualInertialSlam:
             self.no_motion += 1
             st.state = "no_motion"
             return []
-        if not self._gyro_parallax_ok(res):
+        if not self._parallax_ok(res):
             self.low_parallax += 1
             st.state = "low_parallax"
             return []
@@ -271,119 +318,98 @@ class VisualInertialSlam:
             dz = a1 - a0
         depths = np.linalg.norm(res.points_ref_C, axis=1)
         self.scale = map_scale(o.scale, res.t_unit_S, depths, dz)
-        s = self.scale.scale
-        m = self.map
         c0 = np.zeros(3)
-        c1 = s * res.t_unit_S
-        with m.lock:
-            kf0 = m.add_keyframe(res.ref.t, res.ref.R_CtoS, c0, res.ref.feats.uv,
-                                 res.ref.feats.f_C, res.ref.feats.desc)
-            kf1 = m.add_keyframe(res.cur.t, res.cur.R_CtoS, c1, res.cur.feats.uv,
-                                 res.cur.feats.f_C, res.cur.feats.desc)
-            X = c0 + (s * res.points_ref_C) @ res.ref.R_CtoS.T
-            for k in range(len(X)):
-                lm = m.add_landmark(X[k], res.cur.feats.desc[res.i_cur[k]])
-                m.associate(kf0, int(res.i_ref[k]), lm.id)
-                m.associate(kf1, int(res.i_cur[k]), lm.id)
+        kf0, kf1, n_points = add_first_map(self.map, res, self.scale.scale)
         self.counts["keyframes"] += 2
-        c1 = self._refine_first_map(kf0, kf1, res, dz)
+        c1, scale = refine_first_map(self.map, kf0, kf1, o, dz)
+        self.scale = scale or self.scale
         self._anchor(res.ref.R_CtoS, c0)
         self._submit_ba()
         self.state = "tracking"
+        self.segments.start(res.ref.t)
         R1 = self.map.keyframes[kf1.id].R_CtoS
         self._set_pose(fr.t, R1, c1, reset_velocity=True)
         self._last_kf_t = fr.t
-        st.state, st.inliers, st.keyframe = "initialised", len(X), True
+        st.state, st.inliers, st.keyframe = "initialised", n_points, True
         if self.inertial is not None:
-            self.inertial.gyro_bias = self.gyro_bias_rad_s
+            self.inertial.gyro_bias = (self.gyro.bias if self.gyro is not None
+                                       else self.gyro_bias_rad_s)
             self.inertial.start(res.ref.t, res.ref.R_CtoS @ self.R_CtoB.T, c0, fr.t,
                                 R1 @ self.R_CtoB.T, c1)
             if o.scale.imu_hold_poses:
                 st.state = "scale_pending"
+                self._held = [(fr.t, R1, c1.copy())]
                 return []
         return [self._pose_estimate(fr.t, R1, c1)]
 
-    def _gyro_parallax_ok(self, res) -> bool:
-        """The first map's parallax after de-rotating by the gyro (none without the raw IMU)."""
+    def _parallax_ok(self, res) -> bool:
+        """The first map's parallax after de-rotating by the gyro (none without the raw IMU),
+        or, with ``rotation: gyro``, by the images' own rotation."""
         need = self.options.init.min_gyro_parallax_deg
-        par = first_map_parallax_deg(self.imu, res, self.gyro_bias_rad_s, self.R_CtoB)
+        if self.gyro is not None:
+            par = res.vision_parallax_deg
+        else:
+            par = first_map_parallax_deg(self.imu, res, self.gyro_bias_rad_s, self.R_CtoB)
         self.init_gyro_parallax_deg = par if par is not None else self.init_gyro_parallax_deg
         return need <= 0 or par is None or par >= need
 
-    def _imu_scale(self, fr: Frame, st: FrameStats, R_CtoS, p_CinS) -> np.ndarray | None:
-        """The IMU scale's step on a tracked frame: the camera position (rescaled when the
-        alignment succeeded now), or None while poses are held."""
+    def _imu_scale(self, fr: Frame, st: FrameStats, R_CtoS, p_CinS) -> list[PoseEstimate]:
+        """The IMU scale's step on a tracked frame: its pose (and the held ones once the
+        alignment succeeded), or none while poses are held."""
         ins = self.inertial
         if ins is None or not ins.pending:
-            return p_CinS
+            return [self._pose_estimate(fr.t, R_CtoS, p_CinS)]
         ins.add(fr.t, R_CtoS @ self.R_CtoB.T, p_CinS)
+        self._held.append((fr.t, R_CtoS, np.array(p_CinS, float)))
         if ins.due(fr.t):
-            k = ins.try_align(fr.t)
-            if k is not None:
-                self._rescale(k)
-                p_CinS = k * p_CinS
+            re = ins.try_align(fr.t)
+            if self.gyro is not None:
+                self.gyro.bias = re.gyro_bias
+            if re.scale is not None:
+                self._realign(re)
             elif ins.gave_up:
                 self.scale = dataclasses.replace(
                     self.scale, method=f"{self.scale.method} (imu not observable)")
         if ins.pending and self.options.scale.imu_hold_poses:
             st.state = "scale_pending"
-            return None
-        return p_CinS
+            return []
+        held, self._held = self._held, []
+        if not self.options.scale.imu_hold_poses:
+            held = held[-1:]
+        return [self._pose_estimate(t, R, p) for t, R, p in held]
 
-    def _rescale(self, k: float) -> None:
-        """Multiply the map and the motion state by ``k`` (a BA in flight is merged first)."""
+    def _realign(self, re: Realignment) -> None:
+        """Scale the map and the motion state by ``re.scale`` and turn them by ``re.R_fix``
+        (gravity found), the held poses with them; a BA in flight is merged first."""
         if self.ba.busy:
             self.ba.close()
             result = self.ba.poll()
             if result is not None:
                 merge(self.map, result, self.options.map.cull_max_error_deg)
-        self.map.rescale(k)
-        self.inertial.scale_node_positions(k)
-        self._last_p = k * self._last_p
-        self._v = k * self._v
+        k, Rf = float(re.scale), re.R_fix
+        self.map.transform(k, Rf)
+        self.inertial.transform_nodes(k, Rf)
+        self._held = [(t, Rf @ R, k * (Rf @ p)) for t, R, p in self._held]
+        self._last_R = Rf @ self._last_R
+        self._last_p = k * (Rf @ self._last_p)
+        self._v = k * (Rf @ self._v)
+        if self.gyro is not None:
+            self.gyro.turn(Rf)
+        first = self.map.keyframes[min(self.map.keyframes)]
+        self._anchor(first.R_CtoS, first.p_CinS)
         self.scale = dataclasses.replace(self.scale, scale=self.scale.scale * k, method="imu")
-
-    def _refine_first_map(self, kf0, kf1, res, dz: float | None) -> np.ndarray:
-        """Two-view bundle adjustment (second pose free), then the scale again on its result.
-
-        The IMU's relative rotation is only good to a fraction of a degree, which biases the
-        first triangulation's depths; the refined baseline direction and depths give the scale.
-        """
-        o = self.options
-        if not o.optimiser.enabled or o.optimiser.init_iterations == 0:
-            return kf1.p_CinS
-        opts = dataclasses.replace(o.optimiser, fixed_keyframes=1,
-                                   max_nfev=o.optimiser.init_iterations)
-        prob = build_problem(self.map, opts)
-        if prob is None:
-            return kf1.p_CinS
-        merge(self.map, solve(prob, opts), o.map.cull_max_error_deg)
-        m = self.map
-        with m.lock:
-            base = m.keyframes[kf1.id].p_CinS - m.keyframes[kf0.id].p_CinS
-            length = float(np.linalg.norm(base))
-            if length <= 0:
-                return kf1.p_CinS
-            pts = np.array([lm.p_inS for lm in m.landmarks.values()])
-            depths = np.linalg.norm(pts - m.keyframes[kf0.id].p_CinS, axis=1) / length
-            self.scale = map_scale(o.scale, base / length, depths, dz)
-            k = self.scale.scale / length
-            origin = m.keyframes[kf0.id].p_CinS.copy()
-            for kf in (m.keyframes[kf0.id], m.keyframes[kf1.id]):
-                kf.p_CinS = origin + k * (kf.p_CinS - origin)
-            for lm in m.landmarks.values():
-                lm.p_inS = origin + k * (lm.p_inS - origin)
-            return m.keyframes[kf1.id].p_CinS.copy()
 
     def _anchor(self, R_CtoS0: np.ndarray, c0: np.ndarray) -> None:
         o = self.options
         R_BtoS0 = R_CtoS0 @ self.R_CtoB.T
         p_B0inS = c0 - R_BtoS0 @ self.p_CinB
-        yaw = 0.0
-        if o.anchor_yaw_deg is not None:
-            yaw = math.radians(o.anchor_yaw_deg) - yaw_from_R(R_BtoS0)
+        yaw_deg, p_anchor = o.anchor_yaw_deg, o.anchor_p_BinW
+        if self.segments.new_maps and self._last_pose is not None:  # a new map: where it was
+            p_anchor = self._last_pose.p_BinW
+            yaw_deg = math.degrees(yaw_from_R(quat_to_R(self._last_pose.q_WtoB_wxyz)))
+        yaw = 0.0 if yaw_deg is None else math.radians(yaw_deg) - yaw_from_R(R_BtoS0)
         self._R_StoW = Rz(yaw)
-        p_anchor = np.zeros(3) if o.anchor_p_BinW is None else np.asarray(o.anchor_p_BinW, float)
+        p_anchor = np.zeros(3) if p_anchor is None else np.asarray(p_anchor, float)
         self._p_offset = p_anchor - self._R_StoW @ p_B0inS
 
     def _track(self, fr: Frame, st: FrameStats) -> list[PoseEstimate]:
@@ -411,25 +437,51 @@ class VisualInertialSlam:
         if not tr.ok:
             self.state = st.state = "lost"
             self.counts["lost_frames"] += 1
+            self.segments.lost()
+            self._lost_run += 1
+            if 0 < o.new_map_after_lost <= self._lost_run:
+                self._new_map(fr.t)
             return []
+        self._lost_run = 0
         if lost:
             self.counts["relocalisations"] += 1
+            self.segments.relocalised()
             self._v[:] = 0.0
         self.state = st.state = "tracking"
         self._set_pose(fr.t, tr.R_CtoS, tr.p_CinS, reset_velocity=lost)
+        if self.gyro is not None:
+            self.gyro.seat(fr.t, tr.R_CtoS @ self.R_CtoB.T)
         if self._need_keyframe(fr, tr):
             self._add_keyframe(fr, tr)
             st.keyframe = True
-        p = self._imu_scale(fr, st, tr.R_CtoS, tr.p_CinS)
+        out = self._imu_scale(fr, st, tr.R_CtoS, tr.p_CinS)
         st.ms["keyframe"] = (time.perf_counter() - t1) * 1e3
-        return [] if p is None else [self._pose_estimate(fr.t, tr.R_CtoS, p)]
+        return out
+
+    def _new_map(self, t: float) -> None:
+        """Drop the lost map and start again (module docstring); the new map's world frame
+        is anchored at the last pose given, the best guess of where the vehicle was."""
+        self.ba.close()
+        self.ba.poll()
+        self.segments.end(t, "new map")
+        self.segments.current.scale = self.scale_summary()
+        self.map = SlamMap(self.options.map)
+        self.initialiser.reset()
+        self.inertial = self._new_inertial()
+        self.state, self.scale, self._held, self._lost_run = "init", None, [], 0
+        self._last_p, self._v, self._last_kf_t = None, np.zeros(3), -math.inf
 
     def _need_keyframe(self, fr: Frame, tr: TrackResult) -> bool:
         o = self.options.track
-        if fr.t - self._last_kf_t < o.kf_min_interval_s or not self.map.keyframes:
+        since = fr.t - self._last_kf_t
+        if since <= 0 or not self.map.keyframes:
             return False
         last = self.map.keyframes[max(self.map.keyframes)]
         disp, frac = keyframe_disparity_deg(self.map, last, tr, tr.R_CtoS, fr.feats.f_C)
+        if frac < o.kf_min_tracked_frac and o.kf_when_running_out:
+            return True  # the map runs out of view: no rate limit
+        if since < o.kf_min_interval_s:
+            return False
         if disp >= o.kf_disparity_deg or frac < o.kf_min_tracked_frac:
             return True
         return (tr.inliers < o.kf_min_inliers
@@ -491,6 +543,16 @@ class VisualInertialSlam:
     def status(self, max_lost_s: float = MAX_LOST_S) -> dict:
         """Initialised or not, the longest lost episode and the outcome (vislam/status.py)."""
         return estimator_status(self.stats, self.counts, self.rejected(), max_lost_s)
+
+    def scale_summary(self) -> dict:
+        """The current map's scale: method, value and the IMU's try, for JSON."""
+        if self.scale is None:
+            return {}
+        out = {"method": self.scale.method, "scale": self.scale.scale,
+               "dz_baro_m": self.scale.dz_baro_m}
+        if self.inertial is not None:
+            out["imu"] = self.inertial.summary()
+        return out
 
     def summary(self) -> dict:
         """Counts, per-stage timing (ms) and per-frame means, JSON-serialisable."""

@@ -120,6 +120,16 @@ class SlamMap:
             for lm in self.landmarks.values():
                 lm.p_inS = k * lm.p_inS
 
+    def transform(self, k: float, R: np.ndarray) -> None:
+        """Every pose and point turned by ``R`` about the origin of S and scaled by ``k``
+        (a new metric scale and, with gravity found, a gravity-aligned S)."""
+        with self.lock:
+            for kf in self.keyframes.values():
+                kf.p_CinS = k * (R @ kf.p_CinS)
+                kf.R_CtoS = R @ kf.R_CtoS
+            for lm in self.landmarks.values():
+                lm.p_inS = k * (R @ lm.p_inS)
+
     def recent_keyframes(self, n: int) -> list[Keyframe]:
         ids = sorted(self.keyframes)[-n:]
         return [self.keyframes[i] for i in ids]

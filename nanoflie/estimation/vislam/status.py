@@ -8,7 +8,8 @@
   episode longer than ``max_lost_s``, or lost at the end of the run).
 * ``initialised`` (bool), ``t_initialised`` (s, the first pose, or None).
 * ``lost_s``: the longest lost episode (s); ``lost_total_s``: all of them; ``lost_episodes``.
-* ``reason``: one sentence for a status other than ``ok``.
+* ``reason``: one sentence for a status other than ``ok``; ``t_lost``: when the run was lost
+  for good (lost at its end).
 """
 
 from __future__ import annotations
@@ -82,5 +83,7 @@ def estimator_status(stats: Sequence[Any], counts: dict, rejected: dict,
         out["reason"] = f"lost track for {out['lost_s']:.1f} s (more than {max_lost_s:g} s)"
     elif last == "lost":
         out["status"] = "lost"
-        out["reason"] = "lost track at the end of the run"
+        out["reason"] = f"lost track at t = {episodes[-1][0]:.2f} s, to the end of the run"
+    if last == "lost" and episodes:
+        out["t_lost"] = float(episodes[-1][0])
     return out

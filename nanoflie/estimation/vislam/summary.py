@@ -26,10 +26,12 @@ def slam_summary(slam: Any) -> dict:
         out["ba_ms"] = {"p50": float(np.median(slam.ba.wall_ms)),
                         "max": float(np.max(slam.ba.wall_ms))}
     if slam.scale is not None:
-        out["scale"] = {"method": slam.scale.method, "scale": slam.scale.scale,
-                        "dz_baro_m": slam.scale.dz_baro_m}
-        if slam.inertial is not None:
-            out["scale"]["imu"] = slam.inertial.summary()
+        out["scale"] = slam.scale_summary()
+    segments = slam.segments.summary()
+    if segments and not segments[-1]["scale"]:
+        segments[-1]["scale"] = out.get("scale", {})
+    out["segments"] = segments
+    out["new_maps"] = slam.segments.new_maps
     if slam.init_gyro_parallax_deg is not None:
         out["init_gyro_parallax_deg"] = slam.init_gyro_parallax_deg
     if stats:

@@ -8,7 +8,10 @@ translation only.
   within ``window_deg`` of where it was last seen; once the median angular disparity of the
   matches reaches ``min_disparity_deg`` (and ``min_wait_s`` has passed, the start procedure's
   lift), the two-point relative-translation RANSAC gives the baseline direction and the
-  inliers are triangulated into the first map.
+  inliers are triangulated into the first map. With ``vision_rotation`` (a raw IMU, no
+  attitude to trust) the relative rotation comes from the images (five-point RANSAC,
+  vislam/motion_start.py) instead, and the disparity de-rotated by it must reach
+  ``min_disparity_deg``.
 * :class:`Tracker`: landmarks of the recent keyframes are predicted into the frame from the
   IMU rotation and a constant-velocity position, matched within ``window_deg`` and the pose
   solved by the two-point absolute-pose RANSAC with the attitude prior (P3P fallback).
@@ -29,6 +32,7 @@ from nanoflie.estimation.vislam import geometry as geo
 from nanoflie.estimation.vislam.features import Features
 from nanoflie.estimation.vislam.map import Keyframe, SlamMap
 from nanoflie.estimation.vislam.matching import MatchOptions, match_gated
+from nanoflie.estimation.vislam.motion_start import derotated_parallax_deg, relative_pose_5pt
 from nanoflie.estimation.vislam.ransac import (
     AbsolutePoseOptions,
     RelativeTranslationOptions,
@@ -67,6 +71,7 @@ class TrackOptions:
     kf_disparity_deg: float = bounded(4.0, 0.1, 90.0, "median disparity to the last keyframe")
     kf_min_tracked_frac: float = bounded(0.5, 0.0, 1.0, "of the last keyframe's landmarks")
     kf_min_interval_s: float = bounded(0.2, 0.0, 60.0)
+    kf_when_running_out: bool = True  # tracked fraction low: a keyframe at once, no interval
     kf_min_inliers: int = bounded(120, 0, 100000, "fewer tracked: a keyframe (map too thin)")
     kf_min_interval_thin_s: float = bounded(1.0, 0.0, 60.0, "between keyframes for a thin map")
     triangulate_with: int = bounded(2, 1, 10, "previous keyframes matched for new landmarks")
@@ -75,6 +80,7 @@ class TrackOptions:
     new_lm_min_parallax_deg: float = bounded(1.5, 0.0, 45.0)
     reloc_keyframes: int = bounded(12, 1, 1000, "relocalisation: recent keyframes searched")
     reloc_window_deg: float = bounded(25.0, 0.1, 180.0)
+    new_map_after_lost: int = bounded(10, 0, 100000, "lost frames in a row: new map (0: never)")
     match: MatchOptions = field(default_factory=MatchOptions)
     ransac: AbsolutePoseOptions = field(default_factory=AbsolutePoseOptions)
 
@@ -98,6 +104,8 @@ class InitResult:
     i_cur: np.ndarray
     points_ref_C: np.ndarray  # unit-baseline points in the ref camera
     disparity_deg: float
+    R_C1toC0: np.ndarray  # cur camera in ref camera: the prior's, or the images'
+    vision_parallax_deg: float | None = None  # de-rotated by the images' rotation
 
 
 def focal_px(camera) -> float:
@@ -105,8 +113,10 @@ def focal_px(camera) -> float:
 
 
 class Initialiser:
-    def __init__(self, options: InitOptions, focal: float, rng: np.random.Generator):
+    def __init__(self, options: InitOptions, focal: float, rng: np.random.Generator,
+                 vision_rotation: bool = False):
         self.options = options
+        self.vision_rotation = vision_rotation
         self.focal = focal
         self.rng = rng
         self.ref: Frame | None = None
@@ -137,19 +147,30 @@ class Initialiser:
             return None
         self.attempts += 1
         b0, b1 = ref.feats.f_C[m.i], frame.feats.f_C[m.j]
-        R_C1toC0 = ref.R_CtoS.T @ frame.R_CtoS
         thr = geo.pixel_threshold_to_error(o.threshold_px, self.focal)
-        res = ransac_relative_translation(b0, b1, R_C1toC0, thr, self.rng, o.ransac)
-        if not res.ok:
-            return None
-        inl = np.flatnonzero(res.inlier_mask)
-        tri = geo.triangulate_midpoint(b0[inl], b1[inl], R_C1toC0, res.t_C1inC0,
+        par = None
+        if self.vision_rotation:
+            rel = relative_pose_5pt(b0, b1, thr, self.rng)
+            if rel is None:
+                return None
+            R_C1toC0, t_C1inC0, mask = rel.R_C1toC0, rel.t_C1inC0, rel.inlier_mask
+            par = derotated_parallax_deg(b0[mask], b1[mask], R_C1toC0)
+            if par < o.min_disparity_deg:
+                return None
+        else:
+            R_C1toC0 = ref.R_CtoS.T @ frame.R_CtoS
+            res = ransac_relative_translation(b0, b1, R_C1toC0, thr, self.rng, o.ransac)
+            if not res.ok:
+                return None
+            t_C1inC0, mask = res.t_C1inC0, res.inlier_mask
+        inl = np.flatnonzero(mask)
+        tri = geo.triangulate_midpoint(b0[inl], b1[inl], R_C1toC0, t_C1inC0,
                                        o.min_parallax_deg, max_error=4.0 * thr)
         ok = inl[tri.valid]
         if len(ok) < o.min_points:
             return None
-        return InitResult(ref, frame, ref.R_CtoS @ res.t_C1inC0, m.i[ok], m.j[ok],
-                          tri.points_C0[tri.valid], self.disparity_deg)
+        return InitResult(ref, frame, ref.R_CtoS @ t_C1inC0, m.i[ok], m.j[ok],
+                          tri.points_C0[tri.valid], self.disparity_deg, R_C1toC0, par)
 
     def _set_ref(self, frame: Frame) -> None:
         self.ref = frame
