@@ -9,8 +9,8 @@ The rotation prior is the dataset's ``attitude0`` (the onboard estimate nanoflie
 Without one (EuRoC, TUM-VI: a raw IMU) the SLAM runs with ``rotation: gyro``: the images give
 the attitude, the gyro carries it from frame to frame, and the gyro bias, gravity and scale come
 from the visual-inertial start in motion (estimation/vislam/motion_start.py); a standstill
-before the first frame gives the gyro bias at once. The scale comes from ``baro0`` (and ``baro_ref0``)
-when present, else from ``--scale``. Frames are interlaced PAL when the camera model is FOV.
+before the first frame gives the gyro bias at once. The scale comes from ``baro0`` (and
+``baro_ref0``) when present, else from ``--scale``. Frames are interlaced PAL when the camera model is FOV.
 
 Preprocessing per camera (``--pal-checks``): the PAL corrupt-frame check and the airframe
 occlusion mask run on nanoflie's own PAL recordings (FOV camera) and not on EuRoC or TUM-VI

@@ -14,6 +14,12 @@ With ``gravity_known=False`` (a raw IMU, ``SlamOptions.rotation: gyro``) a try f
 gyro bias to the nodes' tracked rotations, then solves the alignment with the gravity direction
 unknown (vislam/motion_start.py); an accepted try also gives the rotation that makes S gravity
 aligned. Either way a try hands back a :class:`Realignment`.
+
+After the scale is accepted, a monocular map still drifts in scale (on EuRoC MH_01's hand-held
+start by 10-20 % over 5 s). With ``imu_refine_s`` > 0 the alignment is solved again every
+``imu_refine_s`` over the nodes of the last ``imu_window_s`` (gravity known now, the gyro bias
+fixed), and an observable factor rescales the map about the current camera
+(:meth:`InertialScale.try_refine`): the IMU keeps holding the scale of the local map.
 """
 
 from __future__ import annotations
@@ -89,6 +95,7 @@ class InertialScale:
         self.gave_up = False
         self._next_try = np.inf
         self.gyro_bias = np.zeros(3)
+        self.refinements: list[tuple[float, float, float, bool]] = []  # t, factor, std, ok
 
     def start(self, t0: float, R0: np.ndarray, p0: np.ndarray, t1: float, R1: np.ndarray,
               p1: np.ndarray) -> None:
@@ -99,8 +106,35 @@ class InertialScale:
         self._next_try = t1 + self.opts.imu_window_s
 
     def add(self, t: float, R_BtoS: np.ndarray, p_CinS: np.ndarray) -> None:
-        if self.pending and t - self.nodes[-1].t >= self.opts.imu_node_dt_s:
+        if (self.pending or self.refining) and t - self.nodes[-1].t >= self.opts.imu_node_dt_s:
             self.nodes.append(AlignNode(t, R_BtoS.copy(), np.array(p_CinS, float)))
+        if self.refining:
+            keep = t - self.opts.imu_window_s
+            while len(self.nodes) > 4 and self.nodes[0].t < keep:
+                self.nodes.pop(0)
+
+    @property
+    def refining(self) -> bool:
+        return self.result is not None and self.result.ok and self.opts.imu_refine_s > 0
+
+    def refine_due(self, t: float) -> bool:
+        return (self.refining and t >= self._next_try
+                and t - self.nodes[0].t >= 0.9 * self.opts.imu_window_s
+                and self.buf.covers(self.nodes[0].t, t))
+
+    def try_refine(self, t: float) -> float | None:
+        """The factor that makes the last ``imu_window_s`` metric again, when observable."""
+        o = self.opts
+        self._next_try = t + o.imu_refine_s
+        res = align_visual_inertial(
+            self.nodes, self.buf, self.p_CinB, gyro_bias=self.gyro_bias,
+            acc_sigma=o.imu_acc_sigma, visual_sigma=o.imu_visual_sigma,
+            bias_sigma=o.imu_bias_sigma, max_rel_std=o.imu_refine_max_rel_std)
+        self.refinements.append((float(t), float(res.scale), float(res.scale_std), res.ok))
+        return float(res.scale) if res.ok else None
+
+    def scale_nodes_about(self, k: float, c: np.ndarray) -> None:
+        self.nodes = [AlignNode(n.t, n.R_BtoS, c + k * (n.p_CinS - c)) for n in self.nodes]
 
     def due(self, t: float) -> bool:
         return self.pending and t >= self._next_try and self.buf.covers(self.nodes[0].t, t)
@@ -129,6 +163,7 @@ class InertialScale:
         self.result = res
         if res.ok:
             self.pending = False
+            self._next_try = t + o.imu_refine_s
             return Realignment(res.scale, R_fix, self.gyro_bias.copy())
         if t - self.nodes[1].t >= o.imu_max_wait_s:
             self.pending, self.gave_up = False, True
@@ -148,6 +183,10 @@ class InertialScale:
                        acc_bias=r.acc_bias.tolist(), reason=r.reason)
             if isinstance(r, GravityAlignment):
                 out["gravity_S"] = r.gravity_S.tolist()
+        if self.refinements:
+            ok = [r for r in self.refinements if r[3]]
+            out["refinements"] = {"tries": len(self.refinements), "applied": len(ok),
+                                  "factors": [round(r[1], 5) for r in ok]}
         if not self.gravity_known:
             out["gyro_bias_rad_s"] = self.gyro_bias.tolist()
             if self.gyro_fit_deg is not None:

@@ -357,6 +357,11 @@ class VisualInertialSlam:
         """The IMU scale's step on a tracked frame: its pose (and the held ones once the
         alignment succeeded), or none while poses are held."""
         ins = self.inertial
+        if ins is not None and ins.refining:
+            ins.add(fr.t, R_CtoS @ self.R_CtoB.T, p_CinS)
+            k = ins.try_refine(fr.t) if ins.refine_due(fr.t) else None
+            if k is not None:
+                self._rescale_about(k, p_CinS)
         if ins is None or not ins.pending:
             return [self._pose_estimate(fr.t, R_CtoS, p_CinS)]
         ins.add(fr.t, R_CtoS @ self.R_CtoB.T, p_CinS)
@@ -377,6 +382,19 @@ class VisualInertialSlam:
         if not self.options.scale.imu_hold_poses:
             held = held[-1:]
         return [self._pose_estimate(t, R, p) for t, R, p in held]
+
+    def _rescale_about(self, k: float, c: np.ndarray) -> None:
+        """The map, the nodes and the motion state scaled by ``k`` about the camera ``c``."""
+        if self.ba.busy:
+            self.ba.close()
+            result = self.ba.poll()
+            if result is not None:
+                merge(self.map, result, self.options.map.cull_max_error_deg)
+        c = np.array(c, float)
+        self.map.transform(k, np.eye(3), c)
+        self.inertial.scale_nodes_about(k, c)
+        self._last_p = c + k * (self._last_p - c)
+        self._v = k * self._v
 
     def _realign(self, re: Realignment) -> None:
         """Scale the map and the motion state by ``re.scale`` and turn them by ``re.R_fix``
@@ -478,7 +496,7 @@ class VisualInertialSlam:
             return False
         last = self.map.keyframes[max(self.map.keyframes)]
         disp, frac = keyframe_disparity_deg(self.map, last, tr, tr.R_CtoS, fr.feats.f_C)
-        if frac < o.kf_min_tracked_frac and o.kf_when_running_out:
+        if frac < o.kf_min_tracked_frac and tr.inliers < o.kf_min_inliers and o.kf_when_thin:
             return True  # the map runs out of view: no rate limit
         if since < o.kf_min_interval_s:
             return False

@@ -120,15 +120,16 @@ class SlamMap:
             for lm in self.landmarks.values():
                 lm.p_inS = k * lm.p_inS
 
-    def transform(self, k: float, R: np.ndarray) -> None:
-        """Every pose and point turned by ``R`` about the origin of S and scaled by ``k``
-        (a new metric scale and, with gravity found, a gravity-aligned S)."""
+    def transform(self, k: float, R: np.ndarray, c: np.ndarray | None = None) -> None:
+        """Every pose and point turned by ``R`` about ``c`` (default the origin of S) and
+        scaled by ``k`` (a new metric scale and, with gravity found, a gravity-aligned S)."""
+        c = np.zeros(3) if c is None else np.asarray(c, float)
         with self.lock:
             for kf in self.keyframes.values():
-                kf.p_CinS = k * (R @ kf.p_CinS)
+                kf.p_CinS = c + k * (R @ (kf.p_CinS - c))
                 kf.R_CtoS = R @ kf.R_CtoS
             for lm in self.landmarks.values():
-                lm.p_inS = k * (R @ lm.p_inS)
+                lm.p_inS = c + k * (R @ (lm.p_inS - c))
 
     def recent_keyframes(self, n: int) -> list[Keyframe]:
         ids = sorted(self.keyframes)[-n:]

@@ -71,7 +71,7 @@ class TrackOptions:
     kf_disparity_deg: float = bounded(4.0, 0.1, 90.0, "median disparity to the last keyframe")
     kf_min_tracked_frac: float = bounded(0.5, 0.0, 1.0, "of the last keyframe's landmarks")
     kf_min_interval_s: float = bounded(0.2, 0.0, 60.0)
-    kf_when_running_out: bool = True  # tracked fraction low: a keyframe at once, no interval
+    kf_when_thin: bool = True  # thin map running out of view: a keyframe at once, no interval
     kf_min_inliers: int = bounded(120, 0, 100000, "fewer tracked: a keyframe (map too thin)")
     kf_min_interval_thin_s: float = bounded(1.0, 0.0, 60.0, "between keyframes for a thin map")
     triangulate_with: int = bounded(2, 1, 10, "previous keyframes matched for new landmarks")
