@@ -10,7 +10,8 @@ Without one (EuRoC, TUM-VI: a raw IMU) the SLAM runs with ``rotation: gyro``: th
 the attitude, the gyro carries it from frame to frame, and the gyro bias, gravity and scale come
 from the visual-inertial start in motion (estimation/vislam/motion_start.py); a standstill
 before the first frame gives the gyro bias at once. The scale comes from ``baro0`` (and
-``baro_ref0``) when present, else from ``--scale``. Frames are interlaced PAL when the camera model is FOV.
+``baro_ref0``) when present, else from ``--scale``. Frames are interlaced PAL when the camera
+model is FOV.
 
 Preprocessing per camera (``--pal-checks``): the PAL corrupt-frame check and the airframe
 occlusion mask run on nanoflie's own PAL recordings (FOV camera) and not on EuRoC or TUM-VI
@@ -278,6 +279,7 @@ def _write_results(out: Path, ds, poses: list, metrics: dict, frames: list,
 
     from nanoflie.metrics import ate, scale_error_pct, to_jsonable
     from nanoflie.sources.vislam_segments import (
+        by_map,
         coverage,
         outcome_notes,
         pooled_ate,
@@ -302,10 +304,12 @@ def _write_results(out: Path, ds, poses: list, metrics: dict, frames: list,
         if ds.groundtruth is not None:
             gt = ds.groundtruth.traj
             write_tum(out / "ground_truth.tum", gt)
-            scored = [r for r in rows if "ate_se3" in r]
+            maps = score_segments(gt_traj, poses, by_map(summary.get("segments", [])))
+            scored = [r for r in maps if "ate_se3" in r]
             if len(scored) > 1:
+                metrics["maps"] = maps
                 for align in ("se3", "sim3"):
-                    metrics[f"ate_{align}"] = pooled_ate(rows, align)
+                    metrics[f"ate_{align}"] = pooled_ate(maps, align)
                 longest = max(scored, key=lambda r: r["poses"])
                 metrics["scale_error_pct"] = longest["scale_error_pct"]
             else:

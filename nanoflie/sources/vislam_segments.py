@@ -1,9 +1,10 @@
 """The outcome of a VI-SLAM run on a dataset, told honestly: segments, coverage, what happened.
 
-* :func:`score_segments`: each segment of the estimator (one map: its own frame and scale,
+* :func:`score_segments`: each segment of the estimator (a stretch tracked between losses,
   vislam/segments.py) scored on its own poses against the ground truth, after SE(3) and
-  Sim(3) alignment (evo's ``-a`` and ``-as``). The run's ATE over several segments pools the
-  per-segment aligned errors (the RMSE over every pose, each segment aligned on its own).
+  Sim(3) alignment (evo's ``-a`` and ``-as``); with ``by_map`` the segments of one map are
+  scored together (one frame and scale). The run's ATE over several maps pools the per-map
+  aligned errors (the RMSE over every pose, each map aligned on its own).
 * :func:`coverage`: how much of the run has poses: the fraction of frames and of the time span.
 * :func:`outcome_notes`: the sentences that say what happened, for stderr and ``metrics.json``:
   "no motion", "map built, scale not observable (value +/- std)", "lost at t", "re-initialised
@@ -24,16 +25,34 @@ def _segment_poses(poses: list, seg: dict) -> list:
     return [p for p in poses if lo - 1e-9 <= p.t <= hi + 1e-9]
 
 
+def by_map(segments: list[dict]) -> list[dict]:
+    """One pseudo-segment per map, spanning its segments (for :func:`score_segments`)."""
+    maps: dict[int, dict] = {}
+    for seg in segments:
+        if seg.get("t_first_pose") is None:
+            continue
+        m = maps.setdefault(seg["map"], {"index": seg["map"], "map": seg["map"],
+                                         "how": "map", "parts": [], "ended": seg["ended"]})
+        m["parts"].append(seg)
+        m["ended"] = seg["ended"]
+    for m in maps.values():
+        m["t_first_pose"] = min(p["t_first_pose"] for p in m["parts"])
+        m["t_last_pose"] = max(p["t_last_pose"] for p in m["parts"])
+        del m["parts"]
+    return list(maps.values())
+
+
 def score_segments(gt, poses: list, segments: list[dict], max_dt: float = 0.01) -> list[dict]:
-    """Per segment: index, poses, span, ``ate_se3`` / ``ate_sim3`` (metrics.ate) and the scale
-    error (%); segments with fewer than 3 poses matched are not scored."""
+    """Per segment: index, map, poses, span, ``ate_se3`` / ``ate_sim3`` (metrics.ate) and the
+    scale error (%); segments with fewer than 3 poses matched are not scored."""
     from nanoflie.metrics import ate, scale_error_pct
     from nanoflie.trajectory import Trajectory
 
     out = []
     for seg in segments:
         own = _segment_poses(poses, seg)
-        row = {"index": seg["index"], "poses": len(own), "t_first_pose": seg.get("t_first_pose"),
+        row = {"index": seg["index"], "map": seg.get("map"), "how": seg.get("how"),
+               "poses": len(own), "t_first_pose": seg.get("t_first_pose"),
                "t_last_pose": seg.get("t_last_pose"), "ended": seg.get("ended")}
         if gt is not None and len(own) >= 3:
             est = Trajectory(np.array([p.t for p in own]), np.array([p.p_BinW for p in own]),
@@ -83,9 +102,9 @@ def outcome_notes(outcome: dict, summary: dict, cov: dict, min_coverage: float) 
                      f"{imu.get('factor_std', math.inf):.2g}, relative to the provisional "
                      f"scale): {imu.get('reason', '')}")
     for seg in summary.get("segments", []):
-        if seg.get("ended") == "new map":
-            notes.append(f"lost at t = {seg['t_end']:.2f} s (segment {seg['index']}), "
-                         "started a new map")
+        if seg.get("ended") in ("new map", "lost") and seg.get("t_end") is not None:
+            then = "started a new map" if seg["ended"] == "new map" else "relocalised"
+            notes.append(f"lost at t = {seg['t_end']:.2f} s (segment {seg['index']}), {then}")
     if outcome.get("status") == "lost" and outcome.get("t_lost") is not None:
         notes.append(f"lost at t = {outcome['t_lost']:.2f} s, not recovered")
     k = summary.get("new_maps", 0)

@@ -18,9 +18,15 @@ def data_root() -> Path:
     return Path(__file__).resolve().parents[2].parent.joinpath("sha" + "red", "data")
 
 
+def first_frame_s(src: Path) -> float:
+    """The first cam0 frame's time stamp (s)."""
+    return int((src / "mav0/cam0/data.csv").read_text().splitlines()[1].split(",")[0]) * 1e-9
+
+
 def _rows(path: Path, keep) -> None:
     lines = path.read_text().splitlines()
-    out = [ln for ln in lines if ln.startswith("#") or not ln.strip() or keep(int(ln.split(",")[0]))]
+    out = [ln for ln in lines
+           if ln.startswith("#") or not ln.strip() or keep(int(ln.split(",")[0]))]
     path.write_text("\n".join(out) + "\n")
 
 

@@ -157,7 +157,7 @@ def test_gyro_gate_refuses_a_first_map_from_a_static_camera(gate_deg: float) -> 
 
     ds = load_euroc(EXCERPT)
     opts = off._slam_options(ds, "scene_depth", "euroc")
-    opts = dataclasses.replace(opts, init=dataclasses.replace(
+    opts = dataclasses.replace(opts, rotation="prior", init=dataclasses.replace(
         opts.init, min_gyro_parallax_deg=gate_deg))
     slam = VisualInertialSlam(ds.camera(), opts, np.random.default_rng(0))
     slam.gyro_bias_rad_s = imu_start(ds.imu.t, ds.imu.gyro_B_rad_s, ds.imu.acc_B_m_s2
@@ -172,3 +172,23 @@ def test_gyro_gate_refuses_a_first_map_from_a_static_camera(gate_deg: float) -> 
         assert slam.init_gyro_parallax_deg < 0.1
     else:  # the failure the gate exists for: a map from a camera that does not move
         assert len(poses) > 0
+
+
+@pytest.mark.skipif(not (EXCERPT / "mav0").is_dir(), reason="the EuRoC excerpt is not here")
+def test_images_own_rotation_refuses_a_first_map_from_a_static_camera() -> None:
+    """With ``rotation: gyro`` (the default on a raw IMU) the first map's rotation is the
+    images' own: a camera that does not move shows no parallax once de-rotated by it, even
+    with no IMU standstill gate and the gyro bias left in."""
+    from nanoflie.dataset import load_euroc
+    from nanoflie.estimation.vislam.manager import VisualInertialSlam
+    from nanoflie.sources import offline_slam as off
+
+    ds = load_euroc(EXCERPT)
+    opts = off._slam_options(ds, "imu", "euroc")
+    assert opts.rotation == "gyro"
+    slam = VisualInertialSlam(ds.camera(), opts, np.random.default_rng(0))
+    try:
+        poses = off._feed_frames(slam, ds, ds.cam0.frames, False, (), ())
+    finally:
+        slam.close()
+    assert poses == [] and not slam.map.keyframes

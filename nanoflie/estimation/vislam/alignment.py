@@ -52,6 +52,11 @@ class ScaleOptions:
                                   "after the first scale (0: never)")
     imu_refine_max_rel_std: float = bounded(0.1, 1e-4, 1.0, "imu: largest std of a re-scale")
 
+    @property
+    def restartable(self) -> bool:
+        """Whether a new map can get its scale from any motion (not the start's lift)."""
+        return self.method in ("imu", "scene_depth")
+
 
 class AttitudeBuffer:
     """Timestamped onboard attitudes q_WtoB (w, x, y, z), interpolated on request."""

@@ -21,12 +21,13 @@ gravity direction comes from the visual-inertial alignment, which then turns S t
 aligned (vislam/motion_start.py).
 
 Recovery: after ``track.new_map_after_lost`` lost frames in a row a new map is started and
-initialised as the first one; each map is a segment (vislam/segments.py).
+initialised as the first one, with a scale method that works from any motion (``imu``,
+``scene_depth``; the barometer's needs the start procedure's lift); each stretch tracked
+between losses is a segment (vislam/segments.py).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections import deque
@@ -47,8 +48,6 @@ from nanoflie.estimation.vislam.features import FeatureExtractor, FeatureOptions
 from nanoflie.estimation.vislam.first_map import add_first_map, refine_first_map
 from nanoflie.estimation.vislam.gyro_attitude import GyroAttitude
 from nanoflie.estimation.vislam.imu_scale import (
-    InertialScale,
-    Realignment,
     first_map_parallax_deg,
 )
 from nanoflie.estimation.vislam.inertial import ImuBuffer
@@ -60,6 +59,7 @@ from nanoflie.estimation.vislam.optimiser import (
     merge,
 )
 from nanoflie.estimation.vislam.preprocess import PreprocessOptions, Preprocessor
+from nanoflie.estimation.vislam.scale_steps import ScaleSteps
 from nanoflie.estimation.vislam.segments import SegmentLog
 from nanoflie.estimation.vislam.status import MAX_LOST_S, estimator_status
 from nanoflie.estimation.vislam.summary import slam_summary
@@ -124,7 +124,7 @@ def Rz(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-class VisualInertialSlam:
+class VisualInertialSlam(ScaleSteps):
     """Monocular keyframe VI-SLAM with an IMU rotation prior and barometric scale."""
 
     def __init__(self, camera: Camera, options: SlamOptions | None = None,
@@ -153,6 +153,8 @@ class VisualInertialSlam:
         self.segments = SegmentLog()
         self._held: list[tuple[float, np.ndarray, np.ndarray]] = []  # poses before the scale
         self._lost_run = 0
+        self._map_index = 0
+        self._t_lost = 0.0
         self._last_pose: PoseEstimate | None = None
         self.state = "init"
         self.stats: list[FrameStats] = []
@@ -176,12 +178,6 @@ class VisualInertialSlam:
         self._last_kf_t = -math.inf
         self._R_StoW = np.eye(3)
         self._p_offset = np.zeros(3)  # p_W = R_StoW p_BinS + offset
-
-    def _new_inertial(self) -> InertialScale | None:
-        o = self.options
-        if o.scale.method != "imu":
-            return None
-        return InertialScale(o.scale, self.imu, self.p_CinB, gravity_known=o.rotation == "prior")
 
     # --- buffers ----------------------------------------------------------------------------
     @property
@@ -292,7 +288,10 @@ class VisualInertialSlam:
                 return None
             self.gyro.bias = self.gyro_bias_rad_s
             self.gyro.seat(t, R0)
-        return self.gyro.at(t)
+        R = self.gyro.at(t)
+        if R is not None and t > self.gyro.t_ref:  # chained frame to frame (the tracker
+            self.gyro.seat(t, R)  # re-seats it on its own rotation)
+        return R
 
     def _initialise(self, fr: Frame, st: FrameStats) -> list[PoseEstimate]:
         t0 = time.perf_counter()
@@ -326,7 +325,8 @@ class VisualInertialSlam:
         self._anchor(res.ref.R_CtoS, c0)
         self._submit_ba()
         self.state = "tracking"
-        self.segments.start(res.ref.t)
+        self.segments.start(res.ref.t, self._map_index,
+                            "new map" if self._map_index else "first map")
         R1 = self.map.keyframes[kf1.id].R_CtoS
         self._set_pose(fr.t, R1, c1, reset_velocity=True)
         self._last_kf_t = fr.t
@@ -353,76 +353,12 @@ class VisualInertialSlam:
         self.init_gyro_parallax_deg = par if par is not None else self.init_gyro_parallax_deg
         return need <= 0 or par is None or par >= need
 
-    def _imu_scale(self, fr: Frame, st: FrameStats, R_CtoS, p_CinS) -> list[PoseEstimate]:
-        """The IMU scale's step on a tracked frame: its pose (and the held ones once the
-        alignment succeeded), or none while poses are held."""
-        ins = self.inertial
-        if ins is not None and ins.refining:
-            ins.add(fr.t, R_CtoS @ self.R_CtoB.T, p_CinS)
-            k = ins.try_refine(fr.t) if ins.refine_due(fr.t) else None
-            if k is not None:
-                self._rescale_about(k, p_CinS)
-        if ins is None or not ins.pending:
-            return [self._pose_estimate(fr.t, R_CtoS, p_CinS)]
-        ins.add(fr.t, R_CtoS @ self.R_CtoB.T, p_CinS)
-        self._held.append((fr.t, R_CtoS, np.array(p_CinS, float)))
-        if ins.due(fr.t):
-            re = ins.try_align(fr.t)
-            if self.gyro is not None:
-                self.gyro.bias = re.gyro_bias
-            if re.scale is not None:
-                self._realign(re)
-            elif ins.gave_up:
-                self.scale = dataclasses.replace(
-                    self.scale, method=f"{self.scale.method} (imu not observable)")
-        if ins.pending and self.options.scale.imu_hold_poses:
-            st.state = "scale_pending"
-            return []
-        held, self._held = self._held, []
-        if not self.options.scale.imu_hold_poses:
-            held = held[-1:]
-        return [self._pose_estimate(t, R, p) for t, R, p in held]
-
-    def _rescale_about(self, k: float, c: np.ndarray) -> None:
-        """The map, the nodes and the motion state scaled by ``k`` about the camera ``c``."""
-        if self.ba.busy:
-            self.ba.close()
-            result = self.ba.poll()
-            if result is not None:
-                merge(self.map, result, self.options.map.cull_max_error_deg)
-        c = np.array(c, float)
-        self.map.transform(k, np.eye(3), c)
-        self.inertial.scale_nodes_about(k, c)
-        self._last_p = c + k * (self._last_p - c)
-        self._v = k * self._v
-
-    def _realign(self, re: Realignment) -> None:
-        """Scale the map and the motion state by ``re.scale`` and turn them by ``re.R_fix``
-        (gravity found), the held poses with them; a BA in flight is merged first."""
-        if self.ba.busy:
-            self.ba.close()
-            result = self.ba.poll()
-            if result is not None:
-                merge(self.map, result, self.options.map.cull_max_error_deg)
-        k, Rf = float(re.scale), re.R_fix
-        self.map.transform(k, Rf)
-        self.inertial.transform_nodes(k, Rf)
-        self._held = [(t, Rf @ R, k * (Rf @ p)) for t, R, p in self._held]
-        self._last_R = Rf @ self._last_R
-        self._last_p = k * (Rf @ self._last_p)
-        self._v = k * (Rf @ self._v)
-        if self.gyro is not None:
-            self.gyro.turn(Rf)
-        first = self.map.keyframes[min(self.map.keyframes)]
-        self._anchor(first.R_CtoS, first.p_CinS)
-        self.scale = dataclasses.replace(self.scale, scale=self.scale.scale * k, method="imu")
-
     def _anchor(self, R_CtoS0: np.ndarray, c0: np.ndarray) -> None:
         o = self.options
         R_BtoS0 = R_CtoS0 @ self.R_CtoB.T
         p_B0inS = c0 - R_BtoS0 @ self.p_CinB
         yaw_deg, p_anchor = o.anchor_yaw_deg, o.anchor_p_BinW
-        if self.segments.new_maps and self._last_pose is not None:  # a new map: where it was
+        if self._map_index and self._last_pose is not None:  # a new map: where it was
             p_anchor = self._last_pose.p_BinW
             yaw_deg = math.degrees(yaw_from_R(quat_to_R(self._last_pose.q_WtoB_wxyz)))
         yaw = 0.0 if yaw_deg is None else math.radians(yaw_deg) - yaw_from_R(R_BtoS0)
@@ -456,14 +392,18 @@ class VisualInertialSlam:
             self.state = st.state = "lost"
             self.counts["lost_frames"] += 1
             self.segments.lost()
+            if not self._lost_run:
+                self._t_lost = fr.t
             self._lost_run += 1
-            if 0 < o.new_map_after_lost <= self._lost_run:
-                self._new_map(fr.t)
+            if 0 < o.new_map_after_lost <= self._lost_run and self.options.scale.restartable:
+                self._new_map()
             return []
+        if self._lost_run:  # back after a loss: a new segment in the same map
+            self.segments.end(self._t_lost, "lost")
+            self.segments.start(fr.t, self._map_index, "relocalised")
         self._lost_run = 0
         if lost:
             self.counts["relocalisations"] += 1
-            self.segments.relocalised()
             self._v[:] = 0.0
         self.state = st.state = "tracking"
         self._set_pose(fr.t, tr.R_CtoS, tr.p_CinS, reset_velocity=lost)
@@ -476,19 +416,6 @@ class VisualInertialSlam:
         st.ms["keyframe"] = (time.perf_counter() - t1) * 1e3
         return out
 
-    def _new_map(self, t: float) -> None:
-        """Drop the lost map and start again (module docstring); the new map's world frame
-        is anchored at the last pose given, the best guess of where the vehicle was."""
-        self.ba.close()
-        self.ba.poll()
-        self.segments.end(t, "new map")
-        self.segments.current.scale = self.scale_summary()
-        self.map = SlamMap(self.options.map)
-        self.initialiser.reset()
-        self.inertial = self._new_inertial()
-        self.state, self.scale, self._held, self._lost_run = "init", None, [], 0
-        self._last_p, self._v, self._last_kf_t = None, np.zeros(3), -math.inf
-
     def _need_keyframe(self, fr: Frame, tr: TrackResult) -> bool:
         o = self.options.track
         since = fr.t - self._last_kf_t
@@ -496,8 +423,8 @@ class VisualInertialSlam:
             return False
         last = self.map.keyframes[max(self.map.keyframes)]
         disp, frac = keyframe_disparity_deg(self.map, last, tr, tr.R_CtoS, fr.feats.f_C)
-        if frac < o.kf_min_tracked_frac and tr.inliers < o.kf_min_inliers and o.kf_when_thin:
-            return True  # the map runs out of view: no rate limit
+        if tr.inliers < o.kf_emergency_inliers and frac < o.kf_min_tracked_frac:
+            return True  # about to be lost as the map leaves the view: no rate limit
         if since < o.kf_min_interval_s:
             return False
         if disp >= o.kf_disparity_deg or frac < o.kf_min_tracked_frac:
@@ -561,16 +488,6 @@ class VisualInertialSlam:
     def status(self, max_lost_s: float = MAX_LOST_S) -> dict:
         """Initialised or not, the longest lost episode and the outcome (vislam/status.py)."""
         return estimator_status(self.stats, self.counts, self.rejected(), max_lost_s)
-
-    def scale_summary(self) -> dict:
-        """The current map's scale: method, value and the IMU's try, for JSON."""
-        if self.scale is None:
-            return {}
-        out = {"method": self.scale.method, "scale": self.scale.scale,
-               "dz_baro_m": self.scale.dz_baro_m}
-        if self.inertial is not None:
-            out["imu"] = self.inertial.summary()
-        return out
 
     def summary(self) -> dict:
         """Counts, per-stage timing (ms) and per-frame means, JSON-serialisable."""

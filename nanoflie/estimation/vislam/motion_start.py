@@ -259,8 +259,9 @@ def _result(A: np.ndarray, b: np.ndarray, x: np.ndarray, n: int, g_hat: np.ndarr
         ok, reason = False, (f"scale not observable yet: {s:.3g} +/- {s_std:.2g} "
                              f"(more than {100 * max_rel_std:g} %)")
     g = GRAVITY_M_S2 * g_hat + tangent_basis(g_hat) @ (x[-2:] / lam if lam else np.zeros(2))
-    v = x[1: 1 + 3 * n].reshape(n, 3) * s
-    return GravityAlignment(ok, s, s_std, g, v, x[-5:-2] * s, n, reason)
+    k = s if math.isfinite(s) else 0.0
+    v = x[1: 1 + 3 * n].reshape(n, 3) * k
+    return GravityAlignment(ok, s, s_std, g, v, x[-5:-2] * k, n, reason)
 
 
 def gravity_rotation(g_S: np.ndarray) -> np.ndarray:

@@ -1,12 +1,14 @@
-"""The estimator's segments: one per map, from its first map to its loss or the end of the run.
+"""The estimator's segments: the stretches it tracked, between losses.
 
 A lost SLAM first tries to relocalise in its map; after ``TrackOptions.new_map_after_lost``
 lost frames in a row it drops the map and starts a new one, initialised as the first one was
-(vislam/motion_start.py on a raw IMU). Each map is a segment with its own frame and scale, so
-poses of different segments are scored separately (``sources/offline_slam.py``). A segment's
-record: ``index``, ``t_start`` (its first map), ``t_first_pose`` / ``t_last_pose``, ``poses``,
-``lost_frames`` (inside it), ``relocalisations``, ``scale`` (method, value, std when the IMU gave
-it) and ``ended`` (``"new map"`` or ``"end of run"``).
+(vislam/motion_start.py on a raw IMU). A segment starts with a map (``how``: ``"first map"``,
+``"new map"``) or with a relocalisation after a loss (``"relocalised"``, same ``map``), and
+ends with a loss (``ended``: ``"lost"``, ``"new map"``) or with the run (``"end of run"``).
+Each map has its own frame and scale, so poses of different maps are scored separately
+(``sources/vislam_segments.py``). A record: ``index``, ``map``, ``how``, ``t_start``,
+``t_first_pose`` / ``t_last_pose``, ``poses``, ``lost_frames`` (after it, before the next),
+``ended``, ``t_end`` and ``scale`` (method, value, the IMU's try).
 """
 
 from __future__ import annotations
@@ -17,12 +19,13 @@ from dataclasses import asdict, dataclass, field
 @dataclass
 class Segment:
     index: int
+    map: int
+    how: str
     t_start: float
     t_first_pose: float | None = None
     t_last_pose: float | None = None
     poses: int = 0
     lost_frames: int = 0
-    relocalisations: int = 0
     ended: str = "end of run"
     t_end: float | None = None
     scale: dict = field(default_factory=dict)
@@ -41,10 +44,10 @@ class SegmentLog:
     @property
     def new_maps(self) -> int:
         """Maps started after the first one (re-initialisations)."""
-        return max(len(self.segments) - 1, 0)
+        return len({s.map for s in self.segments[1:] if s.how == "new map"})
 
-    def start(self, t: float) -> Segment:
-        seg = Segment(len(self.segments), float(t))
+    def start(self, t: float, map_index: int, how: str) -> Segment:
+        seg = Segment(len(self.segments), map_index, how, float(t))
         self.segments.append(seg)
         return seg
 
@@ -60,10 +63,6 @@ class SegmentLog:
     def lost(self) -> None:
         if self.current is not None:
             self.current.lost_frames += 1
-
-    def relocalised(self) -> None:
-        if self.current is not None:
-            self.current.relocalisations += 1
 
     def end(self, t: float, why: str) -> None:
         if self.current is not None:

@@ -71,7 +71,8 @@ class TrackOptions:
     kf_disparity_deg: float = bounded(4.0, 0.1, 90.0, "median disparity to the last keyframe")
     kf_min_tracked_frac: float = bounded(0.5, 0.0, 1.0, "of the last keyframe's landmarks")
     kf_min_interval_s: float = bounded(0.2, 0.0, 60.0)
-    kf_when_thin: bool = True  # thin map running out of view: a keyframe at once, no interval
+    kf_emergency_inliers: int = bounded(40, 0, 100000, "fewer inliers and the map leaving the "
+                                        "view: a keyframe at once, no interval (0: never)")
     kf_min_inliers: int = bounded(120, 0, 100000, "fewer tracked: a keyframe (map too thin)")
     kf_min_interval_thin_s: float = bounded(1.0, 0.0, 60.0, "between keyframes for a thin map")
     triangulate_with: int = bounded(2, 1, 10, "previous keyframes matched for new landmarks")
@@ -80,7 +81,7 @@ class TrackOptions:
     new_lm_min_parallax_deg: float = bounded(1.5, 0.0, 45.0)
     reloc_keyframes: int = bounded(12, 1, 1000, "relocalisation: recent keyframes searched")
     reloc_window_deg: float = bounded(25.0, 0.1, 180.0)
-    new_map_after_lost: int = bounded(10, 0, 100000, "lost frames in a row: new map (0: never)")
+    new_map_after_lost: int = bounded(20, 0, 100000, "lost frames in a row: new map (0: never)")
     match: MatchOptions = field(default_factory=MatchOptions)
     ransac: AbsolutePoseOptions = field(default_factory=AbsolutePoseOptions)
 
