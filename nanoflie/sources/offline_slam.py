@@ -206,11 +206,19 @@ def _slam_options(ds, method: str, kind: str = "pal", pal_checks: str = "auto", 
                      "rotation": "gyro" if raw_imu(ds) else base.rotation,
                      "use_frame_capture_time": True,
                      "preprocess": options_for_source(kind, base.preprocess, checks)}
+    if raw_imu(ds):  # the BA's result within 0.2 s at 20 Hz, as a free core gives it
+        changes["optimiser"] = dataclasses.replace(base.optimiser,
+                                                   merge_after_frames=RAW_IMU_MERGE_FRAMES)
     if ds.cam0_T_BS is not None:
         T = np.asarray(ds.cam0_T_BS, float)
         changes["R_CtoB"] = tuple(tuple(float(x) for x in row) for row in T[:3, :3])
         changes["p_CinB"] = tuple(float(x) for x in T[:3, 3])
     return dataclasses.replace(base, **changes)
+
+
+# deterministic BA hand-off for a raw-IMU dataset (docs/vislam.md, "start in motion"): a
+# hand-held camera turning at 50 deg/s leaves the BA's window before the default 12 frames
+RAW_IMU_MERGE_FRAMES = 4
 
 
 def raw_imu(ds) -> bool:

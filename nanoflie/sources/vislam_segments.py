@@ -102,9 +102,14 @@ def outcome_notes(outcome: dict, summary: dict, cov: dict, min_coverage: float) 
                      f"{imu.get('factor_std', math.inf):.2g}, relative to the provisional "
                      f"scale): {imu.get('reason', '')}")
     for seg in summary.get("segments", []):
-        if seg.get("ended") in ("new map", "lost") and seg.get("t_end") is not None:
+        if seg.get("t_end") is None:
+            continue
+        if seg.get("ended") in ("new map", "lost"):
             then = "started a new map" if seg["ended"] == "new map" else "relocalised"
             notes.append(f"lost at t = {seg['t_end']:.2f} s (segment {seg['index']}), {then}")
+        elif seg.get("ended") == "frame gap":
+            notes.append(f"no frames after t = {seg['t_end']:.2f} s (segment "
+                         f"{seg['index']}), tracked again after the gap")
     if outcome.get("status") == "lost" and outcome.get("t_lost") is not None:
         notes.append(f"lost at t = {outcome['t_lost']:.2f} s, not recovered")
     k = summary.get("new_maps", 0)

@@ -2,7 +2,8 @@
 
 The shared window (7 s, hand-held motion, set down at 19.9-20.35 s), the same window cut at
 19.9 s (no standstill anywhere) and the window with 1 s of frames removed from its middle
-(a loss, then recovery). The data sits beside the repository or where ``NANOFLIE_DATA``
+(a loss, then recovery: a new segment, after relocalisation, a new map, or tracking
+straight on after the gap). The data sits beside the repository or where ``NANOFLIE_DATA``
 says; the variants are made in tmp_path (euroc_cut.py). Skipped without the data.
 """
 
@@ -65,12 +66,13 @@ def test_mh01_gap_is_a_loss_and_a_recovery(tmp_path: Path, capsys) -> None:
     code, m, err = _slam(gap, tmp_path / "out", capsys)
     assert code == 0
     segs = m["segments"]
-    assert len(segs) >= 2 and segs[0]["ended"] in ("lost", "new map")
+    assert len(segs) >= 2 and segs[0]["ended"] in ("lost", "new map", "frame gap")
     for seg in (segs[0], segs[-1]):
         assert "ate_se3" in seg and seg["ate_se3"]["rmse_cm"] <= 3.0, seg
     # the second segment starts within 1 s of the gap's end (4 s) and runs to the end
     first = segs[1]["t_first_pose"]
     assert first is not None and first - first_frame_s(MH01) < 5.0
     assert segs[-1]["ended"] == "end of run" and segs[-1]["poses"] >= 40
-    assert any(n.startswith("lost at t") for n in m["estimator"]["notes"])
-    assert "lost at t" in err
+    said = ("lost at t", "no frames after t")
+    assert any(n.startswith(said) for n in m["estimator"]["notes"])
+    assert any(x in err for x in said)

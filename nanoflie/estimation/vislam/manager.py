@@ -155,6 +155,7 @@ class VisualInertialSlam(ScaleSteps):
         self._lost_run = 0
         self._map_index = 0
         self._t_lost = 0.0
+        self._prev_frame_t = -math.inf
         self._last_pose: PoseEstimate | None = None
         self.state = "init"
         self.stats: list[FrameStats] = []
@@ -238,7 +239,7 @@ class VisualInertialSlam(ScaleSteps):
             self.counts["out_of_order"] += 1
             st.state = "out_of_order"
             return []
-        self._last_frame_t = t
+        self._prev_frame_t, self._last_frame_t = self._last_frame_t, t
         t0 = time.perf_counter()
         cpu0 = time.thread_time()
         result = self.ba.poll()
@@ -398,9 +399,12 @@ class VisualInertialSlam(ScaleSteps):
             if 0 < o.new_map_after_lost <= self._lost_run and self.options.scale.restartable:
                 self._new_map()
             return []
-        if self._lost_run:  # back after a loss: a new segment in the same map
-            self.segments.end(self._t_lost, "lost")
-            self.segments.start(fr.t, self._map_index, "relocalised")
+        gap = fr.t - self._prev_frame_t > o.max_frame_gap_s > 0
+        if self._lost_run or gap:  # back after a loss or a gap: a new segment, same map
+            end = self._t_lost if self._lost_run else self._prev_frame_t
+            self.segments.end(end, "lost" if self._lost_run else "frame gap")
+            self.segments.start(fr.t, self._map_index,
+                                "relocalised" if self._lost_run else "after a frame gap")
         self._lost_run = 0
         if lost:
             self.counts["relocalisations"] += 1

@@ -3,8 +3,10 @@
 A lost SLAM first tries to relocalise in its map; after ``TrackOptions.new_map_after_lost``
 lost frames in a row it drops the map and starts a new one, initialised as the first one was
 (vislam/motion_start.py on a raw IMU). A segment starts with a map (``how``: ``"first map"``,
-``"new map"``) or with a relocalisation after a loss (``"relocalised"``, same ``map``), and
-ends with a loss (``ended``: ``"lost"``, ``"new map"``) or with the run (``"end of run"``).
+``"new map"``), with a relocalisation after a loss (``"relocalised"``, same ``map``) or with the
+first frame tracked after ``TrackOptions.max_frame_gap_s`` without frames (``"after a frame
+gap"``, same map), and ends with a loss (``ended``: ``"lost"``, ``"new map"``), the gap
+(``"frame gap"``) or the run (``"end of run"``).
 Each map has its own frame and scale, so poses of different maps are scored separately
 (``sources/vislam_segments.py``). A record: ``index``, ``map``, ``how``, ``t_start``,
 ``t_first_pose`` / ``t_last_pose``, ``poses``, ``lost_frames`` (after it, before the next),

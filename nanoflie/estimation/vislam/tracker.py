@@ -81,6 +81,7 @@ class TrackOptions:
     new_lm_min_parallax_deg: float = bounded(1.5, 0.0, 45.0)
     reloc_keyframes: int = bounded(12, 1, 1000, "relocalisation: recent keyframes searched")
     reloc_window_deg: float = bounded(25.0, 0.1, 180.0)
+    max_frame_gap_s: float = bounded(0.5, 0.0, 600.0, "no frame for longer: a new segment")
     new_map_after_lost: int = bounded(20, 0, 100000, "lost frames in a row: new map (0: never)")
     match: MatchOptions = field(default_factory=MatchOptions)
     ransac: AbsolutePoseOptions = field(default_factory=AbsolutePoseOptions)
