@@ -422,6 +422,9 @@ def _check_arguments(args: argparse.Namespace) -> Path:
                         ("--init-wait-s", getattr(args, "init_wait_s", None))):
         if value is not None and not (math.isfinite(value) and value >= 0):
             raise ScenarioError(f"must be a finite number >= 0, got {value}", key=flag)
+    cover = getattr(args, "min_coverage", 0.85)
+    if not (math.isfinite(cover) and 0.0 <= cover <= 1.0):
+        raise ScenarioError(f"must be a fraction in [0, 1], got {cover}", key="--min-coverage")
     scenario = getattr(args, "scenario", None)
     if scenario not in (None, "none"):
         from nanoflie.scenario import load_scenario
