@@ -101,6 +101,9 @@ def outcome_notes(outcome: dict, summary: dict, cov: dict, min_coverage: float) 
         notes.append(f"map built, scale not observable ({imu['factor']:.3g} +/- "
                      f"{imu.get('factor_std', math.inf):.2g}, relative to the provisional "
                      f"scale): {imu.get('reason', '')}")
+    elif imu and imu.get("pending") and not imu.get("tries"):
+        notes.append("map built, no IMU scale yet at the end of the run (its poses are "
+                     "held until the scale comes)")
     for seg in summary.get("segments", []):
         if seg.get("t_end") is None:
             continue

@@ -23,6 +23,25 @@ def first_frame_s(src: Path) -> float:
     return int((src / "mav0/cam0/data.csv").read_text().splitlines()[1].split(",")[0]) * 1e-9
 
 
+def _frames(src: Path, dst: Path, t0: int, blank_s: tuple[float, float] | None) -> None:
+    """cam0/data: a link to the images, or, with ``blank_s``, links and black images."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    if blank_s is None:
+        dst.symlink_to(src.resolve(), target_is_directory=True)
+        return
+    import cv2
+    import numpy as np
+
+    dst.mkdir()
+    lo, hi = (t0 + int(x * 1e9) for x in blank_s)
+    for image in sorted(src.iterdir()):
+        if lo <= int(image.stem) <= hi:
+            shape = cv2.imread(str(image), cv2.IMREAD_GRAYSCALE).shape
+            cv2.imwrite(str(dst / image.name), np.zeros(shape, np.uint8))
+        else:
+            (dst / image.name).symlink_to(image.resolve())
+
+
 def _rows(path: Path, keep) -> None:
     lines = path.read_text().splitlines()
     out = [ln for ln in lines
@@ -31,10 +50,11 @@ def _rows(path: Path, keep) -> None:
 
 
 def cut_copy(src: Path, dst: Path, t_end_s: float | None = None,
-             gap_s: tuple[float, float] | None = None) -> Path:
+             gap_s: tuple[float, float] | None = None,
+             blank_s: tuple[float, float] | None = None) -> Path:
     """A copy of the EuRoC folder ``src`` in ``dst`` without rows after ``t_end_s`` (seconds
-    after the first frame; every sensor) and without frames inside ``gap_s`` (the IMU and the
-    ground truth stay)."""
+    after the first frame; every sensor), without frames inside ``gap_s`` (the IMU and the
+    ground truth stay) and with the frames inside ``blank_s`` black (a covered lens)."""
     mav = src / "mav0"
     t0 = int((mav / "cam0/data.csv").read_text().splitlines()[1].split(",")[0])
     end = None if t_end_s is None else t0 + int(t_end_s * 1e9)
@@ -43,8 +63,7 @@ def cut_copy(src: Path, dst: Path, t_end_s: float | None = None,
         rel = item.relative_to(src)
         if item.is_dir():
             if item.name == "data" and item.parent.name == "cam0":
-                (dst / rel).parent.mkdir(parents=True, exist_ok=True)
-                (dst / rel).symlink_to(item.resolve(), target_is_directory=True)
+                _frames(item, dst / rel, t0, blank_s)
             continue
         if "cam0/data/" in str(rel):
             continue

@@ -76,3 +76,18 @@ def test_mh01_gap_is_a_loss_and_a_recovery(tmp_path: Path, capsys) -> None:
     said = ("lost at t", "no frames after t")
     assert any(n.startswith(said) for n in m["estimator"]["notes"])
     assert any(x in err for x in said)
+
+
+@needs_mh01
+def test_mh01_covered_lens_starts_a_new_map(tmp_path: Path, capsys) -> None:
+    """1.5 s of black frames: the map is lost for more than ``new_map_after_lost`` frames, a
+    new one is started; the lost map's IMU scale gets a last try and its poses are kept."""
+    blank = cut_copy(MH01, tmp_path / "blank", blank_s=(2.0, 3.5))
+    code, m, err = _slam(blank, tmp_path / "out", capsys)
+    assert code == 0
+    assert m["estimator"]["new_maps"] == 1 and "re-initialised 1 time" in err
+    first = m["segments"][0]
+    assert first["ended"] == "new map" and first["poses"] >= 30
+    assert first["ate_se3"]["rmse_cm"] <= 3.0 and abs(first["scale_error_pct"]) <= 5.0
+    assert m["segments"][1]["how"] == "new map"
+    assert any("started a new map" in n for n in m["estimator"]["notes"])

@@ -397,7 +397,7 @@ class VisualInertialSlam(ScaleSteps):
                 self._t_lost = fr.t
             self._lost_run += 1
             if 0 < o.new_map_after_lost <= self._lost_run and self.options.scale.restartable:
-                self._new_map()
+                return self._new_map(fr.t)
             return []
         gap = fr.t - self._prev_frame_t > o.max_frame_gap_s > 0
         if self._lost_run or gap:  # back after a loss or a gap: a new segment, same map

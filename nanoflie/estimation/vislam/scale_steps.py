@@ -95,9 +95,12 @@ class ScaleSteps:
         self._anchor(first.R_CtoS, first.p_CinS)
         self.scale = dataclasses.replace(self.scale, scale=self.scale.scale * k, method="imu")
 
-    def _new_map(self) -> None:
+    def _new_map(self, t: float) -> list[PoseEstimate]:
         """Drop the lost map and start again (module docstring); the new map's world frame
-        is anchored at the last pose given, the best guess of where the vehicle was."""
+        is anchored at the last pose given, the best guess of where the vehicle was. A map
+        lost while its IMU scale was pending gets a last try on the nodes it has (at least
+        half of ``imu_window_s``): its held poses, when the scale is observable."""
+        out = self._last_try(t)
         self.ba.close()
         self.ba.poll()
         self.segments.end(self._t_lost, "new map")
@@ -108,6 +111,22 @@ class ScaleSteps:
         self.state, self.scale, self._held, self._lost_run = "init", None, [], 0
         self._map_index += 1
         self._last_p, self._v, self._last_kf_t = None, np.zeros(3), -math.inf
+        return out
+
+    def _last_try(self, t: float) -> list[PoseEstimate]:
+        ins = self.inertial
+        if ins is None or not ins.pending or len(ins.nodes) < 4:
+            return []
+        if ins.nodes[-1].t - ins.nodes[0].t < 0.5 * self.options.scale.imu_window_s:
+            return []
+        re = ins.try_align(t)
+        if self.gyro is not None:
+            self.gyro.bias = re.gyro_bias
+        if re.scale is None:
+            return []
+        self._realign(re)
+        held, self._held = self._held, []
+        return [self._pose_estimate(tt, R, p) for tt, R, p in held]
 
     def scale_summary(self) -> dict:
         """The current map's scale: method, value and the IMU's try, for JSON."""

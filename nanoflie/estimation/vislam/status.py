@@ -18,7 +18,9 @@ from collections.abc import Sequence
 from typing import Any
 
 MAX_LOST_S = 2.0  # a longer lost episode makes the run "lost"
-_TRACKING = ("tracking", "initialised")
+# a tracked frame; "scale_pending": tracked in a map whose IMU scale is still pending (its poses
+# are handed out when the scale comes, vislam/imu_scale.py)
+_TRACKING = ("tracking", "initialised", "scale_pending")
 
 
 def lost_episodes(stats: Sequence[Any]) -> list[tuple[float, float]]:
