@@ -1,7 +1,8 @@
 """EuRoC variants made in a test's tmp_path: the shared window cut at a time or with a gap.
 
 The images are linked, not copied; the CSV files are rewritten without the dropped rows. The
-data lives beside the repository (``<repo>/../shared/data``) or where ``NANOFLIE_DATA`` says.
+data lives in the data folder kept beside the repository (``data_root``) or where
+``NANOFLIE_DATA`` says.
 """
 
 from __future__ import annotations
