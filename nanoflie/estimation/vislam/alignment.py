@@ -48,7 +48,8 @@ class ScaleOptions:
     imu_bias_sigma: float = bounded(0.2, 1e-4, 10.0, "imu: prior on the accel bias, m/s^2")
     imu_max_rel_std: float = bounded(0.05, 1e-4, 1.0, "imu: largest std of the scale, relative")
     imu_hold_poses: bool = True  # imu: no pose until the IMU gave the scale
-    imu_refine_s: float = bounded(0.5, 0.0, 600.0, "imu: re-scale the local map this often "
+    imu_emit_held: bool = True  # imu: the held poses handed out (late) once the scale comes
+    imu_refine_s: float = bounded(0.0, 0.0, 600.0, "imu: re-scale the local map this often "
                                   "after the first scale (0: never)")
     imu_refine_max_rel_std: float = bounded(0.1, 1e-4, 1.0, "imu: largest std of a re-scale")
 

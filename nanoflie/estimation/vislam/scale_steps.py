@@ -57,7 +57,7 @@ class ScaleSteps:
             st.state = "scale_pending"
             return []
         held, self._held = self._held, []
-        if not self.options.scale.imu_hold_poses:
+        if not (self.options.scale.imu_hold_poses and self.options.scale.imu_emit_held):
             held = held[-1:]
         return [self._pose_estimate(t, R, p) for t, R, p in held]
 
