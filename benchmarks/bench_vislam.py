@@ -21,9 +21,8 @@ import time
 
 import numpy as np
 
-from nanoflie.estimation.vislam.alignment import ScaleOptions
-from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
-from nanoflie.estimation.vislam.optimiser import OptimiserOptions
+from nanoflie.estimation.vislam.manager import VisualInertialSlam
+from nanoflie.estimation.vislam.options import OptimiserOptions, ScaleOptions, SlamOptions
 from nanoflie.sim.vislam_scene import SequenceOptions, render_sequence, run_sequence
 
 

@@ -22,7 +22,8 @@ import numpy as np
 
 from nanoflie.core.geometry.camera_models import pal_fisheye_default
 from nanoflie.estimation.vislam import geometry as g
-from nanoflie.estimation.vislam.ransac import RelativeTranslationOptions
+from nanoflie.estimation.vislam import ransac
+from nanoflie.estimation.vislam.options import RelativeTranslationOptions
 
 N_POINTS = 200
 OUTLIER_FRACTION = 0.3
@@ -101,13 +102,15 @@ def _pose_stats(outs: list) -> dict:
 def _time_relative(data: list[dict], thr: float, rng: np.random.Generator) -> dict:
     """The relative two-point RANSAC with an exact prior, then 1 deg off with refine_rotation."""
     rel_ms, rel_out = _time_scenes(
-        data, lambda s: (s, g.ransac_relative_translation(s["b0"], s["b1"], s["R"], thr, rng))
+        data, lambda s: (s, ransac.ransac_relative_translation(s["b0"], s["b1"], s["R"], thr, rng))
     )
     refine_opts = RelativeTranslationOptions(refine_rotation=True, prior_error_deg=1.0)
     tilt = g.so3_exp(np.radians([0.6, -0.6, 0.5]))  # a 1 deg error in the rotation prior
 
     def rel_refined(s: dict) -> object:
-        res = g.ransac_relative_translation(s["b0"], s["b1"], tilt @ s["R"], thr, rng, refine_opts)
+        res = ransac.ransac_relative_translation(
+            s["b0"], s["b1"], tilt @ s["R"], thr, rng, refine_opts
+        )
         return s, res
 
     relr_ms, relr_out = _time_scenes(data, rel_refined)
@@ -125,7 +128,7 @@ def _time_absolute(data: list[dict], thr: float, rng: np.random.Generator) -> di
 
     def absolute(prior: np.ndarray) -> Callable[[dict], object]:
         def run(s: dict) -> object:
-            return s, g.ransac_absolute_pose(s["b1"], s["X0"], prior @ s["R"], thr, rng)
+            return s, ransac.ransac_absolute_pose(s["b1"], s["X0"], prior @ s["R"], thr, rng)
 
         return run
 
@@ -156,7 +159,7 @@ def bench_vislam_geometry(scenes: int = 60, seed: int = 0) -> dict:
     def refine(s: dict) -> object:
         keep = ~s["out"]
         R0 = drift @ s["R"]
-        return g.refine_pose(s["b1"][keep], s["X0"][keep], R0, s["t"] + 0.02, iterations=8)
+        return refine.refine_pose(s["b1"][keep], s["X0"][keep], R0, s["t"] + 0.02, iterations=8)
 
     ref_ms, _ = _time_scenes(data, refine)
     return {

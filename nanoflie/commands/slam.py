@@ -189,7 +189,7 @@ def _slam_options(ds, method: str, kind: str = "pal", pal_checks: str = "auto", 
 
     import numpy as np
 
-    from nanoflie.estimation.vislam.manager import SlamOptions
+    from nanoflie.estimation.vislam.options import SlamOptions
     from nanoflie.estimation.vislam.preprocess import options_for_source
     from nanoflie.pose_sources.vislam_pipeline import start_procedure_changes
 

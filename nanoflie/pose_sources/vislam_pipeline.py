@@ -30,7 +30,8 @@ from nanoflie.core.geometry.rotation import quat_to_R
 from nanoflie.core.messages import Attitude, Baro, CameraFrame, ImuSample, PoseEstimate
 from nanoflie.core.ports import SensorStream
 from nanoflie.estimation.vislam.alignment import AttitudeBuffer
-from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
+from nanoflie.estimation.vislam.manager import VisualInertialSlam
+from nanoflie.estimation.vislam.options import SlamOptions
 from nanoflie.estimation.vislam.predict import PosePredictor
 from nanoflie.pose_sources.truth_log import finite_truth
 from nanoflie.pose_sources.vislam_worker import SlamWorker

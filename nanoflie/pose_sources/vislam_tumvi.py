@@ -102,7 +102,8 @@ def to_tumvi(root: str | Path, older_field: int = 0) -> dict:
     import yaml
 
     from nanoflie.analysis.dataset import load_euroc
-    from nanoflie.estimation.vislam.preprocess import PreprocessOptions, deinterlace
+    from nanoflie.estimation.vislam.options import PreprocessOptions
+    from nanoflie.estimation.vislam.preprocess import deinterlace
 
     root = Path(root)
     ds = load_euroc(root)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from nanoflie.core.config import bounded
-from nanoflie.estimation.vislam.manager import SlamOptions
+from nanoflie.estimation.vislam.options import SlamOptions
 from nanoflie.sim.sensors.options import PalCameraOptions
 
 

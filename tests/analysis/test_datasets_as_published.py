@@ -23,7 +23,8 @@ from nanoflie.core.geometry.camera_yaml import (
     save_camera_yaml,
 )
 from nanoflie.estimation.vislam.imu_init import attitude_from_gravity, imu_start, standstill
-from nanoflie.estimation.vislam.preprocess import PreprocessOptions, options_for_source
+from nanoflie.estimation.vislam.options import PreprocessOptions
+from nanoflie.estimation.vislam.preprocess import options_for_source
 from nanoflie.estimation.vislam.status import estimator_status
 
 pytestmark = pytest.mark.unit

@@ -14,7 +14,7 @@ import nanoflie.commands.slam as offline
 from nanoflie.analysis.trajectory import EurocState, Trajectory, read_tum, write_euroc_groundtruth
 from nanoflie.core.errors import ScenarioError
 from nanoflie.core.geometry.camera_yaml import save_camera_yaml
-from nanoflie.estimation.vislam.manager import R_CtoB_FORWARD
+from nanoflie.estimation.vislam.options import R_CtoB_FORWARD
 from nanoflie.sim.vislam_scene import SequenceOptions, render_sequence
 
 pytestmark = pytest.mark.system

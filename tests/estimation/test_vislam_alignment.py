@@ -9,13 +9,9 @@ import pytest
 
 from nanoflie.core.geometry.camera_models import pal_fisheye_default
 from nanoflie.core.messages import CameraFrame
-from nanoflie.estimation.vislam.alignment import (
-    AttitudeBuffer,
-    BaroBuffer,
-    ScaleOptions,
-    map_scale,
-)
-from nanoflie.estimation.vislam.manager import SlamOptions, VisualInertialSlam
+from nanoflie.estimation.vislam.alignment import AttitudeBuffer, BaroBuffer, map_scale
+from nanoflie.estimation.vislam.manager import VisualInertialSlam
+from nanoflie.estimation.vislam.options import ScaleOptions, SlamOptions
 
 pytestmark = pytest.mark.unit
 

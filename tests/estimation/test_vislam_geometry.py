@@ -11,13 +11,13 @@ from hypothesis import strategies as st
 
 from nanoflie.core.geometry.camera_models import pal_fisheye_default
 from nanoflie.estimation.vislam import geometry as g
-from nanoflie.estimation.vislam.ransac import (
+from nanoflie.estimation.vislam import ransac, refine
+from nanoflie.estimation.vislam.options import (
     AbsolutePoseOptions,
     RansacOptions,
     RelativeTranslationOptions,
-    adaptive_ransac,
-    sample_distinct,
 )
+from nanoflie.estimation.vislam.ransac import adaptive_ransac, sample_distinct
 
 pytestmark = pytest.mark.unit
 
@@ -128,23 +128,23 @@ def test_angular_disparity_uses_unrotated_bearings(seed: int) -> None:
 def test_ransac_iterations_reproduce_table_4_3() -> None:
     for s, row in TABLE_4_3.items():
         for e, expected in zip(OUTLIER_FRACTIONS, row, strict=True):
-            n = g.ransac_iterations(1 - e, s, 0.99, 10**8, rounding="nearest")
+            n = ransac.ransac_iterations(1 - e, s, 0.99, 10**8, rounding="nearest")
             assert n == expected, (s, e)
-            ceil = g.ransac_iterations(1 - e, s, 0.99, 10**8)
+            ceil = ransac.ransac_iterations(1 - e, s, 0.99, 10**8)
             assert ceil in (expected, expected + 1)
             w = (1 - e) ** s
             assert 1 - (1 - w) ** ceil >= 0.99 > 1 - (1 - w) ** (ceil - 1)
 
 
 def test_ransac_iterations_edges() -> None:
-    assert g.ransac_iterations(1.0, 2) == 1
-    assert g.ransac_iterations(0.0, 2, max_iter=123) == 123
-    assert g.ransac_iterations(0.05, 3, max_iter=500) == 500
-    assert g.ransac_iterations(0.5, 2) == 17
+    assert ransac.ransac_iterations(1.0, 2) == 1
+    assert ransac.ransac_iterations(0.0, 2, max_iter=123) == 123
+    assert ransac.ransac_iterations(0.05, 3, max_iter=500) == 500
+    assert ransac.ransac_iterations(0.5, 2) == 17
     with pytest.raises(ValueError, match="sample_size"):
-        g.ransac_iterations(0.5, 0)
+        ransac.ransac_iterations(0.5, 0)
     with pytest.raises(ValueError, match="confidence"):
-        g.ransac_iterations(0.5, 2, confidence=1.0)
+        ransac.ransac_iterations(0.5, 2, confidence=1.0)
 
 
 def test_sample_distinct_rows_are_distinct_and_uniform() -> None:
@@ -225,19 +225,21 @@ def test_ransac_relative_translation_with_half_outliers(seed: int) -> None:
     b1_noisy = add_noise(b1, 1e-3, rng)
     b1_bad, out = with_outliers(b1_noisy, 0.5, rng)
     thr = g.angle_threshold_to_error(0.3)
-    res = g.ransac_relative_translation(b0, b1_bad, R, thr, np.random.default_rng(seed + 100))
+    res = ransac.ransac_relative_translation(b0, b1_bad, R, thr, np.random.default_rng(seed + 100))
     assert res.ok
     err_deg = math.degrees(math.acos(min(1.0, float(res.t_C1inC0 @ unit(t)))))
     assert err_deg < 3.0
     assert res.inlier_mask[~out].mean() > 0.9
     assert res.inlier_mask[out].mean() < 0.15
-    again = g.ransac_relative_translation(b0, b1_bad, R, thr, np.random.default_rng(seed + 100))
+    again = ransac.ransac_relative_translation(
+        b0, b1_bad, R, thr, np.random.default_rng(seed + 100)
+    )
     assert np.array_equal(again.t_C1inC0, res.t_C1inC0) and again.n_iter == res.n_iter
-    clean = g.ransac_relative_translation(b0, b1, R, thr, np.random.default_rng(seed))
+    clean = ransac.ransac_relative_translation(b0, b1, R, thr, np.random.default_rng(seed))
     assert clean.ok and np.linalg.norm(clean.t_C1inC0 - unit(t)) < 1e-9
     assert clean.n_iter == RansacOptions().batch_size  # one batch suffices without outliers
     one = RelativeTranslationOptions(ransac=RansacOptions(batch_size=1))
-    adaptive = g.ransac_relative_translation(b0, b1_bad, R, thr, rng, one)
+    adaptive = ransac.ransac_relative_translation(b0, b1_bad, R, thr, rng, one)
     assert 8 <= adaptive.n_iter <= 40  # eq. 4.2 with s = 2 and about half inliers: 17
 
 
@@ -246,15 +248,15 @@ def test_ransac_relative_translation_fails_on_zero_baseline() -> None:
     R = random_rotation(rng, 0.3)
     X0 = rng.uniform([-2, -2, 1], [2, 2, 6], (200, 3))
     b0, b1 = unit(X0), add_noise(unit(X0 @ R), 1e-3, rng)
-    res = g.ransac_relative_translation(b0, b1, R, g.angle_threshold_to_error(0.3), rng)
+    res = ransac.ransac_relative_translation(b0, b1, R, g.angle_threshold_to_error(0.3), rng)
     assert not res.ok and res.t_C1inC0 is None and not res.inlier_mask.any()
     t, mask, n_iter = res
     assert t is None and n_iter == 0
-    few = g.ransac_relative_translation(b0[:1], b1[:1], R, 1e-4, rng)
+    few = ransac.ransac_relative_translation(b0[:1], b1[:1], R, 1e-4, rng)
     assert not few.ok
     opts = RelativeTranslationOptions(min_inliers=300)
     b0s, b1s, Rs, _, _ = relative_scene(np.random.default_rng(5), 200)
-    assert not g.ransac_relative_translation(b0s, b1s, Rs, 1e-4, rng, opts).ok
+    assert not ransac.ransac_relative_translation(b0s, b1s, Rs, 1e-4, rng, opts).ok
 
 
 @given(SEEDS)
@@ -264,7 +266,7 @@ def test_refine_relative_pose_converges_to_the_exact_pose(seed: int) -> None:
     b0, b1, R, t, _ = relative_scene(rng, 40)
     R0 = g.so3_exp(unit(rng.normal(size=3)) * math.radians(1.0)) @ R
     t0 = unit(unit(t) + 0.05 * rng.normal(size=3))
-    ref = g.refine_relative_pose(b0, b1, R0, t0, iterations=20)
+    ref = refine.refine_relative_pose(b0, b1, R0, t0, iterations=20)
     assert ref is not None
     assert np.abs(ref.R_C1toC0 - R).max() < 1e-9 and np.linalg.norm(ref.t_C1inC0 - unit(t)) < 1e-9
 
@@ -273,9 +275,9 @@ def test_refine_relative_pose_fails_on_zero_baseline_and_few_pairs() -> None:
     rng = np.random.default_rng(12)
     R = random_rotation(rng, 0.3)
     b0 = unit(rng.uniform([-2, -2, 1], [2, 2, 6], (30, 3)))
-    assert g.refine_relative_pose(b0, b0 @ R, R, np.array([1.0, 0.0, 0.0])) is None
+    assert refine.refine_relative_pose(b0, b0 @ R, R, np.array([1.0, 0.0, 0.0])) is None
     b0s, b1s, Rs, ts, _ = relative_scene(rng, 4)
-    assert g.refine_relative_pose(b0s, b1s, Rs, ts) is None
+    assert refine.refine_relative_pose(b0s, b1s, Rs, ts) is None
 
 
 def test_ransac_relative_translation_refines_a_bad_rotation_prior() -> None:
@@ -284,9 +286,11 @@ def test_ransac_relative_translation_refines_a_bad_rotation_prior() -> None:
     b1_bad, out = with_outliers(add_noise(b1, 5e-4, rng), 0.3, rng)
     R_prior = g.so3_exp(unit(rng.normal(size=3)) * math.radians(1.5)) @ R
     thr = g.angle_threshold_to_error(0.2)
-    plain = g.ransac_relative_translation(b0, b1_bad, R_prior, thr, np.random.default_rng(0))
+    plain = ransac.ransac_relative_translation(b0, b1_bad, R_prior, thr, np.random.default_rng(0))
     opts = RelativeTranslationOptions(refine_rotation=True, prior_error_deg=2.0)
-    fixed = g.ransac_relative_translation(b0, b1_bad, R_prior, thr, np.random.default_rng(0), opts)
+    fixed = ransac.ransac_relative_translation(
+        b0, b1_bad, R_prior, thr, np.random.default_rng(0), opts
+    )
     assert fixed.ok and np.array_equal(plain.R_C1toC0, R_prior)
 
     def t_err(res: object) -> float:
@@ -389,14 +393,14 @@ def test_ransac_absolute_pose_with_half_outliers(seed: int) -> None:
     b_C, p_W, R_CtoW, p = absolute_scene(rng, 200)
     b_bad, out = with_outliers(b_C, 0.5, rng)
     thr = g.angle_threshold_to_error(0.3)
-    res = g.ransac_absolute_pose(b_bad, p_W, R_CtoW, thr, np.random.default_rng(seed))
+    res = ransac.ransac_absolute_pose(b_bad, p_W, R_CtoW, thr, np.random.default_rng(seed))
     assert res.ok and not res.used_p3p
     assert np.linalg.norm(res.p_CinW - p) < 1e-9 and np.abs(res.R_CtoW - R_CtoW).max() < 1e-9
     assert np.array_equal(res.inlier_mask, ~out)
     noisy = add_noise(b_bad, 1e-3, rng)
     noisy[out] = b_bad[out]
     R_drift = g.so3_exp(np.radians([1.0, -1.0, 2.0])) @ R_CtoW  # a drifting IMU prior
-    res_n = g.ransac_absolute_pose(noisy, p_W, R_drift, thr, np.random.default_rng(seed))
+    res_n = ransac.ransac_absolute_pose(noisy, p_W, R_drift, thr, np.random.default_rng(seed))
     assert res_n.ok and np.linalg.norm(res_n.p_CinW - p) < 0.03
     assert np.abs(res_n.R_CtoW - R_CtoW).max() < np.abs(R_drift - R_CtoW).max() / 3
     assert res_n.inlier_mask[~out].mean() > 0.9 and res_n.inlier_mask[out].mean() < 0.1
@@ -413,8 +417,8 @@ def test_ransac_absolute_pose_falls_back_to_p3p_on_a_bad_prior() -> None:
     R_bad = g.so3_exp(np.radians([0.0, 90.0, 0.0])) @ R_CtoW
     thr = g.angle_threshold_to_error(0.3)
     no_fb = AbsolutePoseOptions(p3p_fallback=False)
-    assert not g.ransac_absolute_pose(b_bad, p_W, R_bad, thr, rng, no_fb).ok
-    res = g.ransac_absolute_pose(b_bad, p_W, R_bad, thr, np.random.default_rng(1))
+    assert not ransac.ransac_absolute_pose(b_bad, p_W, R_bad, thr, rng, no_fb).ok
+    res = ransac.ransac_absolute_pose(b_bad, p_W, R_bad, thr, np.random.default_rng(1))
     assert res.ok and res.used_p3p
     assert np.linalg.norm(res.p_CinW - p) < 1e-6 and np.abs(res.R_CtoW - R_CtoW).max() < 1e-6
     assert np.array_equal(res.inlier_mask, ~out)  # the z <= 0 inliers are scored too
@@ -426,9 +430,9 @@ def test_ransac_absolute_pose_fails_without_support() -> None:
     rng = np.random.default_rng(2)
     b_C, p_W, R, _ = absolute_scene(rng, 40)
     junk = unit(rng.normal(size=b_C.shape))
-    res = g.ransac_absolute_pose(junk, p_W, R, g.angle_threshold_to_error(0.2), rng)
+    res = ransac.ransac_absolute_pose(junk, p_W, R, g.angle_threshold_to_error(0.2), rng)
     assert not res.ok and res.R_CtoW is None and res.p_CinW is None and not res.inlier_mask.any()
-    assert not g.ransac_absolute_pose(b_C[:1], p_W[:1], R, 1e-4, rng).ok
+    assert not ransac.ransac_absolute_pose(b_C[:1], p_W[:1], R, 1e-4, rng).ok
 
 
 # --- refinement --------------------------------------------------------------------------------
@@ -441,7 +445,7 @@ def test_refine_pose_converges_to_the_exact_pose(seed: int) -> None:
     b_C, p_W, R_CtoW, p = absolute_scene(rng, 30)
     R0 = g.so3_exp(rng.normal(scale=0.05, size=3)) @ R_CtoW
     p0 = p + rng.normal(scale=0.1, size=3)
-    ref = g.refine_pose(b_C, p_W, R0, p0, iterations=20)
+    ref = refine.refine_pose(b_C, p_W, R0, p0, iterations=20)
     assert ref is not None
     assert np.abs(ref.R_CtoW - R_CtoW).max() < 1e-9 and np.linalg.norm(ref.p_CinW - p) < 1e-9
     assert np.allclose(ref.R_CtoW @ ref.R_CtoW.T, np.eye(3), atol=1e-12)
@@ -451,19 +455,19 @@ def test_refine_pose_huber_resists_outliers_and_fails_when_underdetermined() -> 
     rng = np.random.default_rng(6)
     b_C, p_W, R_CtoW, p = absolute_scene(rng, 60)
     b_bad, out = with_outliers(add_noise(b_C, 1e-3, rng), 0.15, rng)
-    plain = g.refine_pose(b_bad, p_W, R_CtoW, p, iterations=20)
-    robust = g.refine_pose(b_bad, p_W, R_CtoW, p, iterations=20, huber=3e-3)
+    plain = refine.refine_pose(b_bad, p_W, R_CtoW, p, iterations=20)
+    robust = refine.refine_pose(b_bad, p_W, R_CtoW, p, iterations=20, huber=3e-3)
     assert plain is not None and robust is not None
     assert np.linalg.norm(robust.p_CinW - p) < 0.5 * np.linalg.norm(plain.p_CinW - p)
     noisy = add_noise(b_C, 1e-3, rng)
-    lm = g.refine_pose(noisy, p_W, R_CtoW, p + 0.05, iterations=20)
-    ref_scipy = g.refine_pose(noisy, p_W, R_CtoW, p + 0.05, iterations=20, method="scipy")
+    lm = refine.refine_pose(noisy, p_W, R_CtoW, p + 0.05, iterations=20)
+    ref_scipy = refine.refine_pose(noisy, p_W, R_CtoW, p + 0.05, iterations=20, method="scipy")
     assert lm is not None and ref_scipy is not None  # the same least-squares minimum
     assert np.linalg.norm(ref_scipy.p_CinW - lm.p_CinW) < 1e-6
     assert np.abs(ref_scipy.R_CtoW - lm.R_CtoW).max() < 1e-6
-    assert g.refine_pose(b_C[:2], p_W[:2], R_CtoW, p) is None
+    assert refine.refine_pose(b_C[:2], p_W[:2], R_CtoW, p) is None
     at_centre = np.repeat(p[None], 5, 0)
-    assert g.refine_pose(b_C[:5], at_centre, R_CtoW, p) is None
+    assert refine.refine_pose(b_C[:5], at_centre, R_CtoW, p) is None
 
 
 # --- the thesis lens, end to end ---------------------------------------------------------------
@@ -487,10 +491,10 @@ def test_pal_fisheye_pixels_with_noise_and_outliers(seed: int) -> None:
     b0 = cam.unproject(uv0[keep] + rng.normal(scale=0.7, size=(keep.size, 2)))
     b1 = cam.unproject(uv1)
     thr = g.pixel_threshold_to_error(2.0, cam.fx)
-    rel = g.ransac_relative_translation(b0, b1, R, thr, np.random.default_rng(seed))
+    rel = ransac.ransac_relative_translation(b0, b1, R, thr, np.random.default_rng(seed))
     assert rel.ok and math.degrees(math.acos(min(1.0, float(rel.t_C1inC0 @ unit(t))))) < 1.5
     assert rel.inlier_mask[~out].mean() > 0.9 and rel.inlier_mask[out].mean() < 0.1
-    pose = g.ransac_absolute_pose(b1, X0[keep], R, thr, np.random.default_rng(seed))
+    pose = ransac.ransac_absolute_pose(b1, X0[keep], R, thr, np.random.default_rng(seed))
     assert pose.ok and not pose.used_p3p and np.linalg.norm(pose.p_CinW - t) < 0.01
     assert pose.inlier_mask[~out].mean() > 0.9 and pose.inlier_mask[out].mean() < 0.1
     tri = g.triangulate_midpoint(b0, b1, R, t, 1.0, 1e-3, thr)

@@ -183,7 +183,7 @@ def test_images_own_rotation_refuses_a_first_map_from_a_static_camera() -> None:
     with no IMU standstill gate and the gyro bias left in."""
     from nanoflie.analysis.dataset import load_euroc
     from nanoflie.estimation.vislam.manager import VisualInertialSlam
-    from nanoflie.pose_sources import offline_slam as off
+    import nanoflie.commands.slam as off
 
     ds = load_euroc(EXCERPT)
     opts = off._slam_options(ds, "imu", "euroc")

@@ -15,13 +15,13 @@ from nanoflie.estimation.vislam.features import (
     steering_angle_deg,
 )
 from nanoflie.estimation.vislam.matching import (
-    MatchOptions,
     gated_pairs,
     hamming,
     hamming_matrix,
     match_brute,
     match_gated,
 )
+from nanoflie.estimation.vislam.options import MatchOptions
 
 pytestmark = pytest.mark.unit
 

@@ -9,13 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from nanoflie.estimation.vislam.map import SlamMap
-from nanoflie.estimation.vislam.optimiser import (
-    BundleAdjuster,
-    OptimiserOptions,
-    build_problem,
-    merge,
-    solve,
-)
+from nanoflie.estimation.vislam.optimiser import BundleAdjuster, build_problem, merge, solve
+from nanoflie.estimation.vislam.options import OptimiserOptions
 
 pytestmark = pytest.mark.unit
 

@@ -5,12 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nanoflie.estimation.vislam.preprocess import (
-    PreprocessOptions,
-    Preprocessor,
-    deinterlace,
-    feature_mask,
-)
+from nanoflie.estimation.vislam.options import PreprocessOptions
+from nanoflie.estimation.vislam.preprocess import Preprocessor, deinterlace, feature_mask
 from nanoflie.sim.sensors.options import BorderOptions
 from nanoflie.sim.sensors.pal_chain import border_mask, weave
 from nanoflie.sim.sensors.pal_corruption import Corruption, apply_corruption

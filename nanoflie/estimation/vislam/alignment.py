@@ -19,44 +19,11 @@ import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.geometry.rotation import slerp
-
-
-@dataclass(frozen=True)
-class ScaleOptions:
-    """How the first baseline gets its metric length."""
-
-    method: Literal["baro", "fixed_baseline", "scene_depth", "imu"] = "baro"
-    baseline_m: float = bounded(1.0, 0.01, 100.0, "fixed_baseline: length of the lift")
-    scene_depth_m: float = bounded(2.5, 0.05, 100.0, "scene_depth: median depth of the map")
-    baro_window_s: float = bounded(1.0, 0.01, 30.0, "averaging window of the altitudes")
-    min_vertical_frac: float = bounded(0.3, 0.0, 1.0, "baro: |t_z| of the unit baseline needed")
-    fallback: Literal["fixed_baseline", "scene_depth"] = "fixed_baseline"
-    # imu: visual-inertial alignment after the first map (vislam/imu_scale.py); the first map
-    # gets the fallback's scale until then
-    imu_window_s: float = bounded(2.0, 0.1, 60.0, "imu: tracked span before the first try")
-    imu_retry_s: float = bounded(0.5, 0.01, 60.0, "imu: time between tries")
-    imu_max_wait_s: float = bounded(20.0, 0.1, 600.0, "imu: give up after (keep the fallback)")
-    imu_node_dt_s: float = bounded(0.1, 0.0, 10.0, "imu: nodes at least this far apart")
-    imu_acc_sigma: float = bounded(0.02, 1e-4, 10.0, "imu: accelerometer noise, m/s^2/sqrt(Hz)")
-    imu_visual_sigma: float = bounded(0.01, 1e-5, 10.0, "imu: node position noise (map units)")
-    imu_bias_sigma: float = bounded(0.2, 1e-4, 10.0, "imu: prior on the accel bias, m/s^2")
-    imu_max_rel_std: float = bounded(0.05, 1e-4, 1.0, "imu: largest std of the scale, relative")
-    imu_hold_poses: bool = True  # imu: no pose until the IMU gave the scale
-    imu_emit_held: bool = True  # imu: the held poses handed out (late) once the scale comes
-    imu_refine_s: float = bounded(0.0, 0.0, 600.0, "imu: re-scale the local map this often "
-                                  "after the first scale (0: never)")
-    imu_refine_max_rel_std: float = bounded(0.1, 1e-4, 1.0, "imu: largest std of a re-scale")
-
-    @property
-    def restartable(self) -> bool:
-        """Whether a new map can get its scale from any motion (not the start's lift)."""
-        return self.method in ("imu", "scene_depth")
+from nanoflie.estimation.vislam.options import ScaleOptions
 
 
 class AttitudeBuffer:

@@ -21,26 +21,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.geometry.camera_models import Camera
-
-
-@dataclass(frozen=True)
-class FeatureOptions:
-    """FAST grid, pyramid and descriptor settings (thesis: about 650 corners per frame)."""
-
-    grid_cols: int = bounded(8, 1, 64)
-    grid_rows: int = bounded(6, 1, 64)
-    cell_min: int = bounded(4, 0, 1000, "fewer corners in a cell: lower its threshold")
-    cell_max: int = bounded(8, 1, 1000, "more: raise it; at most this many are kept")
-    threshold_init: int = bounded(20, 1, 255)
-    threshold_min: int = bounded(8, 1, 255)
-    threshold_max: int = bounded(60, 1, 255)
-    threshold_step: int = bounded(2, 1, 50)
-    levels: int = bounded(2, 1, 4, "pyramid levels")
-    scale: float = bounded(2.0, 1.2, 2.0, "pyramid scale factor")
-    roll_step_deg: float = bounded(10.0, 0.0, 90.0, "descriptor steering step; 0: exact roll")
-    blur_ksize: int = bounded(0, 0, 9, "Gaussian blur before FAST (0: none)")
+from nanoflie.estimation.vislam.options import FeatureOptions
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ triangulate with the result's ``R_C1toC0`` (t goes with it).
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -67,33 +67,6 @@ __all__ = [
     "relative_translation_errors",
     "triangulate_midpoint",
 ]
-
-# The RANSAC estimators (ransac.py) and the pose refinements (refine.py) import this module;
-# their names are re-exported lazily.
-_FROM_RANSAC = (
-    "AbsolutePoseOptions",
-    "AbsolutePoseResult",
-    "RansacOptions",
-    "RelativeTranslationOptions",
-    "RelativeTranslationResult",
-    "ransac_absolute_pose",
-    "ransac_iterations",
-    "ransac_relative_translation",
-)
-_FROM_REFINE = ("PoseRefinement", "RelativeRefinement", "refine_pose", "refine_relative_pose")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _FROM_RANSAC:
-        from nanoflie.estimation.vislam import ransac
-
-        return getattr(ransac, name)
-    if name in _FROM_REFINE:
-        from nanoflie.estimation.vislam import refine
-
-        return getattr(refine, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 TINY = 1e-12
 

@@ -20,20 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from nanoflie.core.config import bounded
 from nanoflie.core.geometry.rotation import R_to_quat
+from nanoflie.estimation.vislam.options import StandstillOptions
 
 GRAVITY = 9.80665
 
 
-@dataclass(frozen=True)
-class StandstillOptions:
-    block_s: float = bounded(0.1, 0.001, 10.0, "averaging block that removes the vibration")
-    window_s: float = bounded(0.5, 0.01, 60.0, "window the block means must stay still over")
-    gyro_std_deg_s: float = bounded(1.0, 0.0, 100.0, "largest std of the block-mean gyro")
-    acc_std_m_s2: float = bounded(0.25, 0.0, 100.0, "largest std of the block-mean accel")
-    gravity_tol_m_s2: float = bounded(0.5, 0.0, 10.0, "| |mean acc| - g | allowed")
-    max_bias_deg_s: float = bounded(10.0, 0.0, 1000.0, "a larger mean rate is a rotation")
 
 
 @dataclass(frozen=True)

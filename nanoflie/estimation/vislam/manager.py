@@ -33,35 +33,26 @@ import time
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.core.geometry.camera_models import Camera
 from nanoflie.core.geometry.rotation import R_to_quat, quat_to_R, yaw_from_R
 from nanoflie.core.messages import Attitude, Baro, CameraFrame, ImuSample, PoseEstimate
-from nanoflie.estimation.vislam.alignment import (
-    AttitudeBuffer,
-    BaroBuffer,
-    ScaleOptions,
-    map_scale,
-)
-from nanoflie.estimation.vislam.features import FeatureExtractor, FeatureOptions, camera_roll_deg
+from nanoflie.estimation.vislam.alignment import AttitudeBuffer, BaroBuffer, map_scale
+from nanoflie.estimation.vislam.features import FeatureExtractor, camera_roll_deg
 from nanoflie.estimation.vislam.first_map import add_first_map, refine_first_map
 from nanoflie.estimation.vislam.gyro_attitude import GyroAttitude
 from nanoflie.estimation.vislam.imu_scale import (
     first_map_parallax_deg,
 )
 from nanoflie.estimation.vislam.inertial import ImuBuffer
-from nanoflie.estimation.vislam.map import MapOptions, SlamMap
-from nanoflie.estimation.vislam.optimiser import (
-    BundleAdjuster,
-    OptimiserOptions,
-    build_problem,
-    merge,
+from nanoflie.estimation.vislam.map import SlamMap
+from nanoflie.estimation.vislam.optimiser import BundleAdjuster, build_problem, merge
+from nanoflie.estimation.vislam.options import (
+    SlamOptions,
 )
-from nanoflie.estimation.vislam.preprocess import PreprocessOptions, Preprocessor
+from nanoflie.estimation.vislam.preprocess import Preprocessor
 from nanoflie.estimation.vislam.scale_steps import ScaleSteps
 from nanoflie.estimation.vislam.segments import SegmentLog
 from nanoflie.estimation.vislam.status import MAX_LOST_S, estimator_status
@@ -69,8 +60,6 @@ from nanoflie.estimation.vislam.summary import slam_summary
 from nanoflie.estimation.vislam.tracker import (
     Frame,
     Initialiser,
-    InitOptions,
-    TrackOptions,
     TrackResult,
     focal_px,
     keyframe_disparity_deg,
@@ -79,29 +68,8 @@ from nanoflie.estimation.vislam.tracker import (
 )
 
 # camera C (x right, y down, z forward) on a forward-looking body B (x forward, y left, z up)
-R_CtoB_FORWARD = ((0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0))
 
 
-@dataclass(frozen=True)
-class SlamOptions:
-    """The whole pipeline; each stage has its own options."""
-
-    preprocess: PreprocessOptions = field(default_factory=PreprocessOptions)
-    features: FeatureOptions = field(default_factory=FeatureOptions)
-    init: InitOptions = field(default_factory=InitOptions)
-    track: TrackOptions = field(default_factory=TrackOptions)
-    map: MapOptions = field(default_factory=MapOptions)
-    optimiser: OptimiserOptions = field(default_factory=OptimiserOptions)
-    scale: ScaleOptions = field(default_factory=ScaleOptions)
-    capture_lag_s: float = bounded(0.021, 0.0, 1.0, "estimate: t_capture = t_receive - lag")
-    use_frame_capture_time: bool = False  # trust CameraFrame.t_capture (recorded datasets)
-    frame_period_s: float = bounded(0.04, 0.0, 1.0, "nominal; 0: no timestamp filter")
-    timestamp_window: int = bounded(50, 1, 100000, "frames averaged by the timestamp filter")
-    R_CtoB: tuple[tuple[float, float, float], ...] = R_CtoB_FORWARD
-    p_CinB: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    anchor_p_BinW: tuple[float, float, float] | None = None
-    anchor_yaw_deg: float | None = None
-    rotation: Literal["prior", "gyro"] = "prior"  # the frame rotation's source (module doc)
 
 
 @dataclass

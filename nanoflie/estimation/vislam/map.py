@@ -14,17 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nanoflie.core.config import bounded
-
-
-@dataclass(frozen=True)
-class MapOptions:
-    """Culling of landmarks (ratio of frames found in to frames predicted in view)."""
-
-    cull_min_predicted: int = bounded(12, 1, 10000, "judge a landmark after this many frames")
-    cull_min_found_ratio: float = bounded(0.25, 0.0, 1.0)
-    cull_max_error_deg: float = bounded(1.0, 0.01, 90.0, "after BA, larger errors are culled")
-    max_keyframes: int = bounded(200, 2, 100000, "oldest keyframes are dropped beyond this")
+from nanoflie.estimation.vislam.options import MapOptions
 
 
 @dataclass

@@ -15,18 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nanoflie.core.config import bounded
+from nanoflie.estimation.vislam.options import MatchOptions
 
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.uint8)
 
 
-@dataclass(frozen=True)
-class MatchOptions:
-    """Acceptance of a match (256-bit descriptors)."""
-
-    max_distance: int = bounded(70, 0, 256, "largest Hamming distance accepted")
-    ratio: float = bounded(0.85, 0.0, 1.0, "best / second best must be under this (1: off)")
-    mutual: bool = True
 
 
 @dataclass(frozen=True)

@@ -18,32 +18,14 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import csr_matrix
 from scipy.spatial.transform import Rotation
 
-from nanoflie.core.config import bounded
 from nanoflie.estimation.vislam.map import SlamMap
-
-
-@dataclass(frozen=True)
-class OptimiserOptions:
-    """Windowed bundle adjustment."""
-
-    enabled: bool = True
-    window: int = bounded(6, 2, 50, "keyframes optimised")
-    fixed_keyframes: int = bounded(2, 1, 10, "oldest keyframes of the window held fixed")
-    min_observations: int = bounded(2, 2, 50, "a landmark needs this many in the window")
-    max_nfev: int = bounded(20, 1, 1000)
-    huber_deg: float = bounded(1.0, 0.001, 10.0, "Huber loss scale")
-    rotation_prior_deg: float = bounded(0.5, 0.001, 90.0, "std of a keyframe rotation's prior")
-    jacobian: Literal["analytic", "sparse_fd"] = "analytic"  # sparse_fd: jac_sparsity
-    mode: Literal["thread", "deterministic", "inline"] = "deterministic"
-    merge_after_frames: int = bounded(12, 1, 1000, "deterministic mode: merge this many later")
-    init_iterations: int = bounded(30, 0, 1000, "two-view BA of the first map (0: none)")
+from nanoflie.estimation.vislam.options import OptimiserOptions
 
 
 @dataclass

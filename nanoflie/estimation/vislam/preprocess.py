@@ -25,28 +25,12 @@ from typing import Literal
 
 import numpy as np
 
-from nanoflie.core.config import bounded
+from nanoflie.estimation.vislam.options import PreprocessOptions
 
-Rect = tuple[float, float, float, float]  # x0, y0, x1, y1 as fractions of width and height
 SourceKind = Literal["pal", "euroc", "tumvi"]
 SOURCE_KINDS: tuple[str, ...] = ("pal", "euroc", "tumvi")
 
 
-@dataclass(frozen=True)
-class PreprocessOptions:
-    """Preprocessing of a 720x576 PAL frame; pixel figures scale with other sizes."""
-
-    reject_corrupt: bool = True
-    strip_left_px: int = bounded(14, 0, 200, "border strip examined at the left edge")
-    strip_right_px: int = bounded(14, 0, 200)
-    strip_top_px: int = bounded(7, 0, 200)
-    strip_bottom_px: int = bounded(7, 0, 200)
-    black_level_dn: int = bounded(20, 0, 255, "a border pixel above this is not black")
-    max_nonblack_px: int = bounded(150, 0, 1_000_000, "more non-black border pixels: corrupt")
-    border_margin_px: tuple[int, int, int, int] = (30, 30, 20, 20)  # l, r, t, b: no features
-    occlusion: tuple[Rect, ...] = ((0.0, 0.0, 0.07, 0.36), (0.93, 0.0, 1.0, 0.36))
-    deinterlace: Literal["bilinear", "nearest", "none"] = "bilinear"
-    older_field: Literal["even", "odd"] = "even"
 
 
 @dataclass(frozen=True)

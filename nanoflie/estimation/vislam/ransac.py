@@ -14,26 +14,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.estimation.vislam import geometry as geo
+from nanoflie.estimation.vislam.options import (
+    AbsolutePoseOptions,
+    RansacOptions,
+    RelativeTranslationOptions,
+)
 from nanoflie.estimation.vislam.refine import refine_pose, refine_relative_pose
 
 # (indices (H, s) into the candidate set) -> (models (M, ...), inlier masks (M, N), costs (M,))
 ScoreFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
-@dataclass(frozen=True)
-class RansacOptions:
-    """Iteration control shared by the RANSAC estimators."""
-
-    confidence: float = bounded(0.99, 0.5, 0.999999, "p of eq. 4.2")
-    max_iter: int = bounded(200, 1, 100000, "hypotheses at most")
-    batch_size: int = bounded(16, 1, 4096, "hypotheses drawn and scored together")
 
 
 def ransac_iterations(
@@ -133,16 +130,6 @@ def adaptive_ransac(
 # --- relative translation with a known rotation -----------------------------------------------
 
 
-@dataclass(frozen=True)
-class RelativeTranslationOptions:
-    """Two-point relative-translation RANSAC."""
-
-    ransac: RansacOptions = field(default_factory=RansacOptions)
-    min_parallax_deg: float = bounded(1.0, 0.0, 45.0, "pairs below carry no translation")
-    min_inliers: int = bounded(8, 2, 100000, "inliers with parallax needed to succeed")
-    refine: bool = bounded(True, doc="re-fit t to the inliers by SVD and re-select, up to 4 times")
-    refine_rotation: bool = bounded(False, doc="then LM on R and t; use the result's R_C1toC0")
-    prior_error_deg: float = bounded(0.0, 0.0, 20.0, "rotation prior error the samples allow")
 
 
 @dataclass(frozen=True, slots=True)
@@ -316,19 +303,6 @@ def _widened_mask(
 # --- absolute pose with a rotation prior, P3P fallback ------------------------------------------
 
 
-@dataclass(frozen=True)
-class AbsolutePoseOptions:
-    """Two-point absolute-pose RANSAC with a P3P fallback."""
-
-    ransac: RansacOptions = bounded(RansacOptions(max_iter=50), doc="two-point, with the prior")
-    p3p_ransac: RansacOptions = bounded(RansacOptions(max_iter=200), doc="the P3P fallback")
-    prior_error_deg: float = bounded(1.0, 0.0, 20.0, "rotation prior error the 2-pt stage allows")
-    min_inliers: int = bounded(12, 3, 100000, "fewer with the prior: fall back to P3P")
-    min_inlier_ratio: float = bounded(0.3, 0.0, 1.0, "smaller with the prior: P3P")
-    p3p_fallback: bool = bounded(True, doc="try P3P when the rotation prior fails")
-    p3p_min_z: float = bounded(0.2, 0.01, 1.0, "bearing z needed to be a P3P sample")
-    refine: bool = bounded(True, doc="LM on rotation and position over the inliers")
-    refine_iterations: int = bounded(8, 1, 100)
 
 
 class AbsolutePoseResult(NamedTuple):

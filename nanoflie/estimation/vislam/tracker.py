@@ -27,64 +27,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nanoflie.core.config import bounded
 from nanoflie.estimation.vislam import geometry as geo
 from nanoflie.estimation.vislam.features import Features
 from nanoflie.estimation.vislam.map import Keyframe, SlamMap
-from nanoflie.estimation.vislam.matching import MatchOptions, match_gated
+from nanoflie.estimation.vislam.matching import match_gated
 from nanoflie.estimation.vislam.motion_start import derotated_parallax_deg, relative_pose_5pt
-from nanoflie.estimation.vislam.ransac import (
-    AbsolutePoseOptions,
-    RelativeTranslationOptions,
-    ransac_absolute_pose,
-    ransac_relative_translation,
+from nanoflie.estimation.vislam.options import (
+    InitOptions,
+    TrackOptions,
 )
-
-
-@dataclass(frozen=True)
-class InitOptions:
-    """First map from two frames (thesis: works about 9 times in 10)."""
-
-    window_deg: float = bounded(6.0, 0.1, 90.0, "gate around the last seen bearing")
-    min_disparity_deg: float = bounded(4.0, 0.1, 90.0, "median disparity needed")
-    min_wait_s: float = bounded(0.0, 0.0, 120.0, "time after the reference frame, at least")
-    min_tracked: int = bounded(40, 8, 10000, "fewer reference features seen: new reference")
-    min_points: int = bounded(40, 8, 10000, "triangulated points needed")
-    threshold_px: float = bounded(2.0, 0.1, 50.0, "RANSAC threshold, eq. 4.18")
-    min_parallax_deg: float = bounded(1.0, 0.0, 45.0)
-    # with the raw IMU fed: the first map's median parallax after de-rotating by the gyro's
-    # rotation between its two frames (vislam/inertial.py); 0: no gate
-    min_gyro_parallax_deg: float = bounded(1.0, 0.0, 45.0, "gyro-de-rotated parallax needed")
-    match: MatchOptions = field(default_factory=lambda: MatchOptions(ratio=0.8))
-    ransac: RelativeTranslationOptions = field(default_factory=RelativeTranslationOptions)
-
-
-@dataclass(frozen=True)
-class TrackOptions:
-    """Frame tracking, keyframe decision, relocalisation."""
-
-    window_deg: float = bounded(3.0, 0.1, 90.0, "gate around the predicted landmark bearing")
-    local_keyframes: int = bounded(4, 1, 100, "landmarks of this many recent keyframes")
-    threshold_px: float = bounded(2.5, 0.1, 50.0, "RANSAC threshold, eq. 4.18")
-    min_inliers: int = bounded(20, 6, 10000, "fewer: tracking lost")
-    velocity_damping: float = bounded(0.9, 0.0, 1.0, "constant-velocity prediction factor")
-    kf_disparity_deg: float = bounded(4.0, 0.1, 90.0, "median disparity to the last keyframe")
-    kf_min_tracked_frac: float = bounded(0.5, 0.0, 1.0, "of the last keyframe's landmarks")
-    kf_min_interval_s: float = bounded(0.2, 0.0, 60.0)
-    kf_emergency_inliers: int = bounded(40, 0, 100000, "fewer inliers and the map leaving the "
-                                        "view: a keyframe at once, no interval (0: never)")
-    kf_min_inliers: int = bounded(120, 0, 100000, "fewer tracked: a keyframe (map too thin)")
-    kf_min_interval_thin_s: float = bounded(1.0, 0.0, 60.0, "between keyframes for a thin map")
-    triangulate_with: int = bounded(2, 1, 10, "previous keyframes matched for new landmarks")
-    new_lm_window_deg: float = bounded(20.0, 0.1, 90.0, "largest parallax of a new landmark")
-    new_lm_band_deg: float = bounded(0.5, 0.01, 10.0, "epipolar band of new-landmark matches")
-    new_lm_min_parallax_deg: float = bounded(1.5, 0.0, 45.0)
-    reloc_keyframes: int = bounded(12, 1, 1000, "relocalisation: recent keyframes searched")
-    reloc_window_deg: float = bounded(25.0, 0.1, 180.0)
-    max_frame_gap_s: float = bounded(0.5, 0.0, 600.0, "no frame for longer: a new segment")
-    new_map_after_lost: int = bounded(20, 0, 100000, "lost frames in a row: new map (0: never)")
-    match: MatchOptions = field(default_factory=MatchOptions)
-    ransac: AbsolutePoseOptions = field(default_factory=AbsolutePoseOptions)
+from nanoflie.estimation.vislam.ransac import ransac_absolute_pose, ransac_relative_translation
 
 
 @dataclass
