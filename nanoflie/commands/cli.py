@@ -45,7 +45,9 @@ COMMAND_MODULES: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(chosen: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; a module command's arguments are loaded from its module only
+    for ``chosen`` (the command being run), or for all of them when ``chosen`` is None."""
     p = _Parser(
         prog="nanoflie",
         description="Simulation-first testbed for visual-inertial flight of a Crazyflie.",
@@ -62,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(options: --host 127.0.0.1 --port 19850 --mocap-port --duration --seed --set --fast).",
     )
     s.add_argument("args", nargs=argparse.REMAINDER, help="SCENARIO [--host H] [--port P] ...")
-    _add_module_commands(sub)
+    _add_module_commands(sub, chosen)
     return p
 
 
@@ -120,9 +122,14 @@ def _add_bench(sub) -> None:
     )
 
 
-def _add_module_commands(sub) -> None:
-    """One subcommand per :data:`COMMAND_MODULES` entry, its arguments from the module."""
+def _add_module_commands(sub, chosen: str | None = None) -> None:
+    """One subcommand per :data:`COMMAND_MODULES` entry, its arguments from the module: all of
+    them, or (``chosen``) only the one being run, so running a command imports no other."""
     for name, (module, text) in COMMAND_MODULES.items():
+        if chosen is not None and name != chosen:
+            s = sub.add_parser(name, help=text, add_help=False)
+            s.add_argument("args", nargs=argparse.REMAINDER)
+            continue
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
@@ -137,7 +144,10 @@ def _add_module_commands(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    words = [a for a in argv if not a.startswith("-")]
+    chosen = words[0] if words and words[0] in COMMAND_MODULES else "" if words else None
+    parser = build_parser(chosen)
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s"

@@ -181,9 +181,9 @@ def test_images_own_rotation_refuses_a_first_map_from_a_static_camera() -> None:
     """With ``rotation: gyro`` (the default on a raw IMU) the first map's rotation is the
     images' own: a camera that does not move shows no parallax once de-rotated by it, even
     with no IMU standstill gate and the gyro bias left in."""
+    import nanoflie.commands.slam as off
     from nanoflie.analysis.dataset import load_euroc
     from nanoflie.estimation.vislam.manager import VisualInertialSlam
-    import nanoflie.commands.slam as off
 
     ds = load_euroc(EXCERPT)
     opts = off._slam_options(ds, "imu", "euroc")
