@@ -225,7 +225,7 @@ def _bare_figures(vehicle) -> dict:
 
 def _optional(module: str, func: str, **kwargs) -> dict:
     """Run ``benchmarks/<file>.py:func`` from the source tree (benchmarks are not installed)."""
-    path = Path(__file__).resolve().parents[1] / (module.replace(".", "/") + ".py")
+    path = Path(__file__).resolve().parents[2] / (module.replace(".", "/") + ".py")
     try:
         if not path.exists():
             raise ImportError(f"{path} not found (benchmarks run from a source checkout)")
