@@ -43,7 +43,7 @@ a contact gate, and no barometer telemetry; otherwise the interval takes the MuJ
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Protocol
 
 import mujoco
 import numpy as np
@@ -87,12 +87,41 @@ from nanoflie.sim.onboard import OnboardFirmware
 from nanoflie.sim.onboard_tick import V_BIAS, V_VBAT
 
 if TYPE_CHECKING:
-    from nanoflie.sim.crazyflie import SimCrazyflie
+    import mujoco
+
+    from nanoflie.sim.airframe import Airframe
+    from nanoflie.sim.onboard_cf2 import MocapBridge
+    from nanoflie.sim.options import VehicleOptions
+    from nanoflie.sim.power import Battery
+    from nanoflie.sim.radio import Radio
+    from nanoflie.sim.world import World
+
+
+class SteppedVehicle(Protocol):
+    """The parts of :class:`~nanoflie.sim.crazyflie.SimCrazyflie` the compiled interval steps
+    in place (the vehicle is one; its private step count and MjData included: the stepper is
+    the vehicle's own fast path, not a client of it)."""
+
+    options: VehicleOptions
+    world: World
+    model: mujoco.MjModel
+    dt: float
+    firmware: OnboardFirmware
+    airframe: Airframe
+    radio: Radio
+    battery: Battery
+    mocap_bridge: MocapBridge | None
+    baro_source: Any
+    _data: mujoco.MjData
+    _step: int
+
+    @property
+    def data(self) -> mujoco.MjData: ...
 
 PHYSICS = ("mujoco", "freeflight")
 
 
-def vehicle_constants(veh: SimCrazyflie) -> tuple[np.ndarray, np.ndarray]:
+def vehicle_constants(veh: SteppedVehicle) -> tuple[np.ndarray, np.ndarray]:
     """``opt`` and ``iopt`` (layouts ``OPT_*`` and ``I_*`` of :mod:`airframe_kernels`)."""
     from nanoflie.sim.power import resolve_motors
 
@@ -149,7 +178,7 @@ def _geometry(gate) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np
 class FastStepper:
     """The compiled path of one vehicle (see the module docstring)."""
 
-    def __init__(self, veh: SimCrazyflie):
+    def __init__(self, veh: SteppedVehicle):
         self.veh = veh
         d, world, af = veh.data, veh.world, veh.airframe
         self.opt, self.iopt = vehicle_constants(veh)

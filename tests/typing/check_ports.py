@@ -16,6 +16,8 @@ from nanoflie.flight.loop import SimClock, SimLink, SimTruth, WallClock
 from nanoflie.pose_sources.kinect import KinectFlightSource
 from nanoflie.pose_sources.mocap import MocapFlightSource
 from nanoflie.pose_sources.vislam import VislamFlightSource
+from nanoflie.sim.crazyflie import SimCrazyflie
+from nanoflie.sim.fast_step import SteppedVehicle
 
 
 def sim_clock(c: SimClock) -> Clock:
@@ -68,3 +70,7 @@ def predictive(c: PredictivePositionController) -> PositionController:
 
 def crtp_service(s: CrtpService) -> ServiceView:
     return s
+
+
+def stepped_vehicle(v: SimCrazyflie) -> SteppedVehicle:
+    return v
