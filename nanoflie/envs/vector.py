@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -112,6 +113,11 @@ class FlightVectorEnv(VectorEnv):
         # The single envs fly "freeflight" where the batch runs JAX (the same free-flight step).
         single = "freeflight" if physics == "jax" else physics
         options = load_env_options(config, single)
+        self.physics = physics or options.world.physics
+        if slow_path_reason(options) is None:
+            # The batch steps every row on its own physics path; the rows' envs only reset them,
+            # on MuJoCo, as the reference world the batch falls back to near contacts.
+            options = replace(options, world=replace(options.world, physics="mujoco"))
         self.num_envs = n = int(num_envs)
         self.envs = [
             self.env_class(action_level, observation_source, config=options) for _ in range(n)
@@ -127,7 +133,6 @@ class FlightVectorEnv(VectorEnv):
         self._n_steps = e0._n_steps
         self.slow_reason = slow_path_reason(o)
         self._nthread = nthread
-        self.physics = physics or o.world.physics
         if self.physics == "jax" and self.slow_reason is not None:
             raise ValueError(
                 f"physics='jax' needs the batched path; this env has {self.slow_reason}"

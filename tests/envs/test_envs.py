@@ -304,8 +304,13 @@ def test_the_physics_keyword_sets_the_single_and_the_vector_env():
         "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
         physics="freeflight",
     )  # fmt: skip
-    assert vec.unwrapped.physics == "freeflight"
-    assert all(e.options.world.physics == "freeflight" for e in vec.unwrapped.envs)
+    assert vec.unwrapped.physics == "freeflight"  # the batch's path; its rows reset on MuJoCo
+    per_env = gym.make_vec(
+        "nanoflie/Hover-v0", num_envs=2, vectorization_mode="vector_entry_point",
+        physics="freeflight", config={"vehicle": {"firmware": "cf2"}},
+    )  # fmt: skip
+    assert per_env.unwrapped.slow_reason is not None
+    assert all(e.options.world.physics == "freeflight" for e in per_env.unwrapped.envs)
     with pytest.raises(ValueError, match="disagrees"):
         gym.make(
             "nanoflie/Hover-v0", physics="mujoco", config={"world": {"physics": "freeflight"}}
